@@ -224,3 +224,70 @@ async def test_too_many_errors_ban_the_watch() -> None:
         assert (status, reply["code"]) == (429, "too_many_errors")
     finally:
         await r.server.close()
+
+
+async def _post_from(port: int, body: bytes, source: str = "127.0.0.2") -> int:
+    """POST ``body`` from another loopback address; return the status."""
+    reader, writer = await asyncio.open_connection(
+        "127.0.0.1", port, local_addr=(source, 0)
+    )
+    writer.write(
+        b"POST /v1/watch HTTP/1.1\r\nhost: x\r\nconnection: close\r\n"
+        + f"content-length: {len(body)}\r\n\r\n".encode()
+        + body
+    )
+    await writer.drain()
+    status = int((await reader.read()).split()[1])
+    writer.close()
+    await writer.wait_closed()
+    return status
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        json.dumps(_post(2, token="guessing-the-token")).encode(),
+        b"{not json",
+    ],
+    ids=["wrong token", "junk"],
+)
+async def test_bad_posts_ban_the_sender_never_the_watch_they_name(body: bytes) -> None:
+    """Wrong tokens or junk from one address ban that address, not the pilot."""
+    r = await _make(policy={"error_limit": 3})
+    try:
+        assert (await r.post(_post(1)))[0] == 200
+        codes = [await _post_from(r.server.bound_port, body) for _ in range(5)]
+        assert codes[:3] != [429] * 3
+        assert codes[3:] == [429, 429]
+        status, _ = await r.post(_post(3))
+        assert status == 200
+        assert r.registry.pilot == "http:apple-watch"
+    finally:
+        await r.server.close()
+
+
+async def test_open_connections_are_bounded() -> None:
+    """Past max_connections idle connections, new ones are closed at once."""
+    r = await _make(max_connections=3)
+    writers = []
+    try:
+        for _ in range(3):
+            _, writer = await asyncio.open_connection("127.0.0.1", r.server.bound_port)
+            writers.append(writer)
+        reader, writer = await asyncio.open_connection("127.0.0.1", r.server.bound_port)
+        writers.append(writer)
+        async with asyncio.timeout(5):
+            assert await reader.read() == b""  # closed without a word
+        assert r.server.refused_busy == 1
+        for w in writers[:3]:
+            w.close()
+        for _ in range(100):  # the server notices the closes soon
+            if (await r.post(_post(1)))[0] == 200:
+                break
+            await asyncio.sleep(0.05)
+        else:
+            raise AssertionError("no room again after the connections closed")
+    finally:
+        for w in writers:
+            w.close()
+        await r.server.close()

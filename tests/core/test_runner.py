@@ -36,6 +36,7 @@ from wristlinkd.core.events import (
     TelemetryUpdated,
     VehicleLinkLost,
     VehicleLinkRestored,
+    WatchRecovered,
 )
 from wristlinkd.core.haptics import CueKind
 from wristlinkd.core.machine import STATES, Machine, MachineSettings
@@ -89,6 +90,7 @@ class ScriptedRecogniser:
 
     def reset(self) -> None:
         self.next_label = None
+        self.resets = getattr(self, "resets", 0) + 1
 
 
 def frame(
@@ -233,6 +235,20 @@ def test_vehicle_link_loss_alarms_and_holds() -> None:
     assert state_of(p.runner) is State.HOVERING
 
 
+def test_a_vehicle_on_the_ground_by_itself_alarms() -> None:
+    """Flying, then telemetry says landed and disarmed (a reboot): an alarm."""
+    p = Pilot()
+    p.to_teleoperated()
+    effects = p.runner.on_event(TelemetryUpdated(GROUND), 1.0)
+    assert state_of(p.runner) is State.AUTONOMOUS
+    assert any(
+        isinstance(e, PushHaptic) and e.cue.kind is CueKind.ALARM for e in effects
+    )
+    # Telemetry on the ground while on the ground is no news.
+    again = p.runner.on_event(TelemetryUpdated(GROUND), 2.5)
+    assert not any(isinstance(e, PushHaptic) for e in again)
+
+
 class BrokenLaw(ControlLaw):
     """A control law with a bug in it."""
 
@@ -282,6 +298,64 @@ def test_a_bug_in_the_recogniser_fails_safe() -> None:
     effects = r.on_sample(frame(), 0.0)
     assert any(isinstance(e, ReportFault) for e in effects)
     assert r.status().failsafe
+
+
+def test_a_new_pilot_watch_restarts_the_gesture_stream() -> None:
+    """Another watch taking over resets the recogniser (its clock is its own)."""
+    p = Pilot()
+    p.to_teleoperated()
+    assert p.runner.watch_changed(1.0) == []
+    assert p.rec.resets == 1
+    assert state_of(p.runner) is State.TELEOPERATED  # the pose still flies
+
+
+class UnresettableRecogniser(ScriptedRecogniser):
+    """A recogniser whose reset raises."""
+
+    def reset(self) -> None:
+        raise ValueError("bad state")
+
+
+def test_a_bug_while_resetting_the_stream_fails_safe() -> None:
+    """An exception in the recogniser's reset is reported and latches the failsafe."""
+    r = Runner(RunnerSettings(), UnresettableRecogniser())
+    effects = r.watch_changed(0.0)
+    assert any(isinstance(e, ReportFault) for e in effects)
+    assert r.status().failsafe
+    assert Runner(RunnerSettings()).watch_changed(0.0) == []
+
+
+def test_a_persistent_bug_is_reported_once_per_latch() -> None:
+    """A recogniser failing on every sample: one traceback, alarms at their period."""
+    r = Runner(RunnerSettings(), BrokenRecogniser())
+    effects = [e for i in range(50) for e in r.on_sample(frame(i * 20.0), i * 0.02)]
+    assert r.faults == 50
+    assert sum(isinstance(e, ReportFault) for e in effects) == 1
+    alarms = [e for e in effects if isinstance(e, PushHaptic)]
+    assert len(alarms) == 1  # 1 s of samples: the alarm period
+
+
+class UnrecoverableMachine(Machine):
+    """A machine with a bug in its watch-recovery path."""
+
+    def handle(self, event: Event, now: float) -> list[Effect]:
+        if isinstance(event, WatchRecovered):
+            raise RuntimeError("bug in the recovery path")
+        return super().handle(event, now)
+
+
+def test_a_bug_when_the_watch_comes_back_fails_safe() -> None:
+    """An exception handling WatchRecovered is caught: hold, never raised."""
+    p = Pilot()
+    p.runner = Runner(
+        RunnerSettings(), p.rec, machine=UnrecoverableMachine(MachineSettings())
+    )
+    p.to_teleoperated()
+    p.runner.tick(1.0)  # the watch went quiet: lost at 0.04 + 0.3
+    effects = p.sample(1.1)
+    assert any(isinstance(e, ReportFault) for e in effects)
+    assert p.runner.status().failsafe
+    assert p.runner.tick(1.12)[-1] == StreamSetpoint(SetpointFlu())
 
 
 def test_a_bug_while_handling_an_event_fails_safe() -> None:
@@ -346,6 +420,21 @@ def test_shutdown_ends_with_zero() -> None:
     p.to_teleoperated()
     effects = p.runner.shutdown(1.0, land=True)
     assert Hold() in effects
+    assert Land() in effects
+    assert effects[-1] == StreamSetpoint(SetpointFlu())
+
+
+def test_shutdown_mid_flip_still_lands() -> None:
+    """SIGTERM during a flip: Land goes out (the link runs it after the flip)."""
+    p = Pilot(
+        RunnerSettings(
+            machine=MachineSettings(flips_enabled=True, flip_min_height_m=2.0)
+        )
+    )
+    p.to_teleoperated()
+    p.sample(0.05, "left")
+    assert state_of(p.runner) is State.LEFT_FLIP
+    effects = p.runner.shutdown(0.1, land=True)
     assert Land() in effects
     assert effects[-1] == StreamSetpoint(SetpointFlu())
 

@@ -13,10 +13,11 @@ Routes:
   the query (``?token=...``) or an ``Authorization: Bearer`` header.
 
 Bodies over the decoder's limit are refused from ``Content-Length`` before
-they are read (413). Status codes: 200 ok; 400 invalid; 401 bad token;
-404 path; 405 method; 409 pilot taken; 411 no length; 413 too large;
-429 rate limited or banned; 503 busy. Error bodies are the JSON ``error``
-message.
+they are read (413). At most ``max_connections`` (8 x max_peers) are open
+at once; more are closed at once, so memory stays bounded. Status codes:
+200 ok; 400 invalid; 401 bad token; 404 path; 405 method; 409 pilot taken;
+411 no length; 413 too large; 429 rate limited or banned; 503 busy. Error
+bodies are the JSON ``error`` message.
 """
 
 from __future__ import annotations
@@ -104,6 +105,7 @@ class WatchHttpServer:
         ssl_context: ssl.SSLContext | None = None,
         limits: DecodeLimits = DEFAULT_LIMITS,
         idle_timeout_s: float = 30.0,
+        max_connections: int | None = None,
     ) -> None:
         self.host, self.port = host, port
         self._registry = registry
@@ -118,6 +120,13 @@ class WatchHttpServer:
         self._sweeper: asyncio.Task[None] | None = None
         self._farewell: str | None = None
         self._counters: dict[str, int] = {}
+        self._connections = 0
+        self._max_connections = (
+            max_connections
+            if max_connections is not None
+            else 8 * registry.policy.max_peers
+        )
+        self.refused_busy = 0
 
     @property
     def bound_port(self) -> int:
@@ -184,6 +193,13 @@ class WatchHttpServer:
     async def _connection(
         self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter
     ) -> None:
+        if self._connections >= self._max_connections:
+            # Memory is bounded whoever connects: each connection may hold a
+            # request head and a body (16 KiB + max_message_bytes).
+            self.refused_busy += 1
+            writer.close()
+            return
+        self._connections += 1
         conn = h11.Connection(h11.SERVER, max_incomplete_event_size=16384)
         where = writer.get_extra_info("peername")
         try:
@@ -204,6 +220,7 @@ class WatchHttpServer:
         except Exception:
             log.exception("http %s: internal error; closing this connection", where)
         finally:
+            self._connections -= 1
             writer.close()
             with contextlib.suppress(ConnectionError, TimeoutError):
                 async with asyncio.timeout(1.0):
@@ -257,7 +274,9 @@ class WatchHttpServer:
                     ),
                 )
             body = await self._body(conn, reader)
-            status, reply = self._handle(path, query, headers, body)
+            peername = writer.get_extra_info("peername")
+            remote = str(peername[0]) if peername else "?"
+            status, reply = self._handle(path, query, headers, body, remote)
         except _HttpError as e:
             close = e.status in (411, 413)  # the body was not read: end here
             body_json = error_reply(e.error).model_dump(mode="json", exclude_none=True)
@@ -300,18 +319,35 @@ class WatchHttpServer:
     # -- the watch logic -------------------------------------------------------
 
     def _handle(
-        self, path: str, query: str, headers: Mapping[str, str], body: bytes
+        self,
+        path: str,
+        query: str,
+        headers: Mapping[str, str],
+        body: bytes,
+        remote: str,
     ) -> tuple[int, Mapping[str, object]]:
         now = self._clock()
+        # Anyone can name a watch in a post: a body that does not decode, or a
+        # wrong token, is held against the sender's address (a TCP address
+        # cannot be spoofed), never against the watch it names.
+        source = f"http-addr:{remote}"
+        if self._registry.is_banned(source, now):
+            raise _HttpError(
+                429, PacketError(PacketErrorCode.TOO_MANY_ERRORS, "ignored for a while")
+            )
         if path == PATH:
-            batch, token, role = self._native(body)
+            batch, token, role = self._native(body, source)
         else:
             token = _token(query, headers)
             try:
                 batch = self._routes[path].decode(body)
             except PacketError as e:
-                self._fail(f"http:{path}", e, now)
+                self._fail(source, e, now)
             role = Role.PILOT
+        if not self._registry.check_token(token):
+            self._fail(
+                source, PacketError(PacketErrorCode.BAD_TOKEN, "wrong token"), now
+            )
         peer = f"http:{batch.watch_id}"
         if self._registry.is_banned(peer, now):
             raise _HttpError(
@@ -320,8 +356,6 @@ class WatchHttpServer:
         p = self._peers.get(peer)
         if p is None:
             p = self._join(peer, batch.watch_id, role, token, now)
-        elif not self._registry.check_token(token):
-            self._fail(peer, PacketError(PacketErrorCode.BAD_TOKEN, "wrong token"), now)
         try:
             seq = batch.seq if batch.seq is not None else self._registry_next(peer)
             pilot = self._registry.accept(peer, seq, len(batch.samples), now)
@@ -333,7 +367,7 @@ class WatchHttpServer:
             )
         return 200, self._downlink(peer, p, now)
 
-    def _native(self, body: bytes) -> tuple[PushBatch, str, Role]:
+    def _native(self, body: bytes, source: str) -> tuple[PushBatch, str, Role]:
         try:
             packet = decode_packet(body, limits=self._limits)
             if not isinstance(packet, Post):
@@ -341,7 +375,7 @@ class WatchHttpServer:
                     PacketErrorCode.UNEXPECTED, "POST a 'post' message (section 4.5)"
                 )
         except PacketError as e:
-            self._fail(f"http:{PATH}", e, self._clock())
+            self._fail(source, e, self._clock())
         batch = PushBatch(packet.watch_id, packet.seq, samples_of(packet))
         return batch, packet.token, packet.wanted_role
 

@@ -32,6 +32,7 @@ from wristlinkd.core.effects import (
     ZERO_SETPOINT,
     Effect,
     Hold,
+    Land,
     PushHaptic,
     ReportFault,
     ReportStatus,
@@ -43,13 +44,15 @@ from wristlinkd.core.events import (
     Event,
     FlipFailed,
     GestureRecognised,
+    LandingFailed,
     TakeoffFailed,
+    TelemetryUpdated,
     VehicleLinkLost,
     WatchLost,
     WatchRecovered,
 )
 from wristlinkd.core.haptics import CueKind, HapticSettings, continuous_cue
-from wristlinkd.core.machine import STATES, Machine, MachineSettings
+from wristlinkd.core.machine import STATES, Machine, MachineSettings, Phase
 from wristlinkd.core.machine_types import Gesture, State
 from wristlinkd.core.recogniser import Detection, Recogniser
 from wristlinkd.core.signals import Euler, SignalFrame
@@ -188,29 +191,55 @@ class Runner:
         self._pose = frame.orientation
         if self._sample_pending_at is None:
             self._sample_pending_at = now
-        if self._watch_lost:
-            self._watch_lost = False
-            self._lost_at = math.inf
-            self._land_sent = False
-            effects += self.machine.handle(WatchRecovered(), now)
-        if self._recogniser is None:
-            return effects
         try:
-            detection = self._recogniser.push(frame)
-            if detection is not None:
-                effects += self._detected(detection, now)
+            if self._watch_lost:
+                self._watch_lost = False
+                self._lost_at = math.inf
+                self._land_sent = False
+                effects += self.machine.handle(WatchRecovered(), now)
+            if self._recogniser is not None:
+                detection = self._recogniser.push(frame)
+                if detection is not None:
+                    effects += self._detected(detection, now)
         except Exception:
             effects += self._fault(now)
         return effects
 
+    def watch_changed(self, now: float) -> list[Effect]:
+        """Forget the gesture stream: another watch is now the pilot.
+
+        Its clock and its half-made gesture have nothing to do with the
+        previous watch's; the pose and the watch-loss deadline carry on.
+        """
+        if self._recogniser is None:
+            return []
+        try:
+            self._recogniser.reset()
+        except Exception:
+            return self._fault(now)
+        return []
+
     def on_event(self, event: Event, now: float) -> list[Effect]:
-        """Take a vehicle event or a hold request."""
+        """Take a vehicle event or a hold request.
+
+        The pilot feels an alarm when the vehicle link goes, an operation
+        fails, or the vehicle ends up on the ground by itself (its own
+        failsafe, a reboot, a crash) while the pilot was flying it.
+        """
+        flying = STATES[self.machine.state].airborne
         try:
             effects = self.machine.handle(event, now)
             self._sync_engagement()
         except Exception:
             return self._fault(now)
-        if isinstance(event, VehicleLinkLost | TakeoffFailed | FlipFailed):
+        fell = (
+            isinstance(event, TelemetryUpdated)
+            and flying
+            and self.machine.state is State.AUTONOMOUS
+        )
+        if fell or isinstance(
+            event, VehicleLinkLost | TakeoffFailed | LandingFailed | FlipFailed
+        ):
             effects += self._alarm(now, force=True)
         return effects
 
@@ -244,7 +273,13 @@ class Runner:
         """Stop safely: hold, optionally land, stop the watch, zero setpoint last."""
         effects = self.machine.force_hold("shutting down", now)
         if land:
-            effects += self.machine.force_land("shutting down", now)
+            landing = self.machine.force_land("shutting down", now)
+            if not landing and self.machine.phase is Phase.FLIPPING:
+                # Mid-flip: the link lets the flip's recovery steps run, then
+                # lands. Without it the vehicle was left in ALT_HOLD with no
+                # throttle override, sinking (FIRMWARE-NOTES.md, FLIP).
+                landing = [Land()]
+            effects += landing
         self._failsafe = True
         effects.append(PushHaptic(self.settings.haptics.stop()))
         self.last_setpoint = ZERO_SETPOINT
@@ -399,8 +434,16 @@ class Runner:
         return [PushHaptic(cue)]
 
     def _fault(self, now: float) -> list[Effect]:
-        """Latch the failsafe after a caught bug; calls nothing that can fail."""
+        """Latch the failsafe after a caught bug; calls nothing that can fail.
+
+        The first fault of a latch is reported with its traceback and a
+        forced alarm; later ones (a recogniser failing on every sample) are
+        only counted, and the alarm repeats at its period, so a persistent
+        bug neither floods the log nor buzzes the watch 50 times a second.
+        """
         self.faults += 1
+        if self._failsafe:
+            return self._alarm(now)
         self._failsafe = True
         effects: list[Effect] = [ReportFault(traceback.format_exc())]
         try:

@@ -58,7 +58,15 @@ from wristlinkd.adapters.watch_http import WatchHttpServer
 from wristlinkd.adapters.watch_udp import WatchUdpServer
 from wristlinkd.adapters.watch_ws import WatchWebSocketServer
 from wristlinkd.config import Config
-from wristlinkd.core.effects import Effect, PushHaptic, PushState, SetpointFlu, Takeoff
+from wristlinkd.core.effects import (
+    ZERO_SETPOINT,
+    Effect,
+    Land,
+    PushHaptic,
+    PushState,
+    SetpointFlu,
+    Takeoff,
+)
 from wristlinkd.core.errors import ExitCode, ModelError
 from wristlinkd.core.events import HoldRequested
 from wristlinkd.core.fusion import FusionSettings, WatchFusion
@@ -68,7 +76,7 @@ from wristlinkd.core.machine import STATES, mermaid_diagram
 from wristlinkd.core.peers import LinkStatus, PeerRegistry
 from wristlinkd.core.protocol import StateReport, haptic_message, state_message
 from wristlinkd.core.recogniser import Recogniser
-from wristlinkd.core.runner import Runner
+from wristlinkd.core.runner import Runner, RunnerSettings
 from wristlinkd.core.signals import ImuSample, SignalFrame
 from wristlinkd.daemon.loop import Clock, ControlLoop, Inbox
 from wristlinkd.daemon.metrics import Metrics
@@ -101,6 +109,9 @@ class DaemonOptions:
         stop: set it to stop the daemon as SIGTERM would (tests, the demo).
         install_signal_handlers: whether SIGTERM / SIGINT stop the daemon.
         clock: monotonic seconds; defaults to the running loop's clock.
+        runner_factory: builds the pilot session from the validated settings
+            and the loaded recogniser (default :class:`Runner`); fault tests
+            pass one whose control law, recogniser or machine has a bug in it.
     """
 
     environ: Mapping[str, str] = field(default_factory=dict)
@@ -108,6 +119,7 @@ class DaemonOptions:
     stop: asyncio.Event | None = None
     install_signal_handlers: bool = True
     clock: Clock | None = None
+    runner_factory: Callable[[RunnerSettings, Recogniser], Runner] | None = None
 
 
 class _Sink:
@@ -372,7 +384,8 @@ class _Daemon:
 
     def _build(self) -> None:
         c = self.config
-        self.runner = Runner(c.runner_settings(), _load_recogniser(c))
+        make_runner = self.opts.runner_factory or Runner
+        self.runner = make_runner(c.runner_settings(), _load_recogniser(c))
         self.inbox = Inbox()
         self.registry = PeerRegistry(c.watch.peer_policy())
         limits = c.watch.decode_limits()
@@ -587,8 +600,23 @@ class _Daemon:
                 code = await self._shutdown()
         except* Exception as group:
             log.error("internal error; stopping", exc_info=group)
+            await self._emergency_stop()
             await self._close_all()
         return code
+
+    async def _emergency_stop(self) -> None:
+        """Zero, then land or loiter, without the runner (it may be what failed).
+
+        A task of the daemon died (a bug the runner did not catch): the
+        vehicle must not keep flying the last setpoint while systemd
+        restarts us (ArduCopter would, for GUID_TIMEOUT).
+        """
+        land = self.config.safety.on_shutdown == "land"
+        with contextlib.suppress(Exception):
+            self.vehicle.stream(ZERO_SETPOINT)
+            self.vehicle.command(Land() if land else Loiter())
+            async with asyncio.timeout(self.config.safety.shutdown_timeout_s):
+                await self._until_vehicle_settled(land)
 
     async def _open(self) -> int | None:
         """Bind listeners and connect the vehicle; return an exit code on failure."""
@@ -657,13 +685,20 @@ class _Daemon:
         return code
 
     async def _until_vehicle_settled(self, land: bool) -> None:
-        """Wait until the autopilot shows the landing / loiter took (or idle)."""
+        """Wait until the autopilot shows the landing / loiter took (or idle).
+
+        Zero setpoints keep streaming meanwhile (STYLE section 5.1): an
+        operation still running, such as a flip's return to GUIDED, needs
+        the stream, and the control loop has stopped.
+        """
         wanted = ("LAND", "AUTO.LAND") if land else ("AUTO.LOITER", "GUIDED", "LOITER")
+        period_s = 1.0 / self.config.vehicle.setpoint_rate_hz
         while not self.hurry:
             t = self.vehicle.telemetry
             if not t.link_ok or not t.armed or t.mode in wanted:
                 return
-            await asyncio.sleep(0.05)
+            self.vehicle.stream(ZERO_SETPOINT)
+            await asyncio.sleep(period_s)
 
     async def _close_all(self) -> None:
         for server in self.servers:
