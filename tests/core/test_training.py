@@ -286,3 +286,17 @@ def test_medoid_reference_ignores_an_unrepresentative_first_epoch() -> None:
     ts_med, _ = build_templates({"up": es}, medoid, RNG(0))
     assert np.corrcoef(ts_med.templates[0, 0], base)[0, 1] > 0.99
     assert ts_med.kept[0, 0] >= 3
+
+
+def test_an_event_across_a_gap_gives_one_epoch() -> None:
+    """A gap inside an event splits the stream, not the repetition."""
+    rec = _recording("up", 1, reps=1)
+    e = rec.events[0]
+    data = rec.data.copy()
+    early = data[:, 0] < e.start_ms + 300
+    data[~early, 0] += 400.0  # a 400 ms hole in the middle of the gesture
+    moved = Recording(
+        meta={}, data=data, events=(GestureEvent(e.start_ms, e.end_ms + 400, "up"),)
+    )
+    sets = collect_epochs([moved], replace(PAPER, n=10, max_lag=2))
+    assert len(sets["up"]) == 1

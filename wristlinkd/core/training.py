@@ -379,7 +379,8 @@ def collect_epochs(
 
     Each recording is resampled to ``params.rate_hz``; an event maps to the
     grid samples between its start and end times; its epoch is the
-    ``N``-window of most motion energy (:func:`epoch_start`).
+    ``N``-window of most motion energy (:func:`epoch_start`), over all the
+    gap-free segments the event overlaps.
 
     Raises:
         DatasetError: if a recording lacks orientation or linear acceleration
@@ -399,11 +400,14 @@ def collect_epochs(
                 f"recording {rec.meta.get('name', '?')} lacks signals the templates "
                 "need (orientation / linear acceleration)"
             )
+        # An event may straddle a gap (two segments): it still gives one
+        # epoch, the most energetic window over all its segments.
+        best: list[tuple[float, NDArray[np.float64]] | None] = [None] * len(rec.events)
         for seg in resample(t_ms, x, params.rate_hz, params.max_gap_ms):
             energy = motion_energy(seg.x)
             data = np.nan_to_num(seg.x[:, columns])
             padded = np.pad(data, ((lag, lag), (0, 0)), mode="edge")
-            for ev in rec.events:
+            for i, ev in enumerate(rec.events):
                 lo = int(np.searchsorted(seg.t_ms, ev.start_ms, side="left"))
                 hi = int(np.searchsorted(seg.t_ms, ev.end_ms, side="right"))
                 if hi - lo < 2:
@@ -411,8 +415,13 @@ def collect_epochs(
                 start = epoch_start(energy, lo, hi, n)
                 if start is None:
                     continue
-                ctx = padded[start : start + n + 2 * lag].T  # (S, N + 2L)
-                found.setdefault(ev.label, []).append(ctx)
+                score = float(energy[start : start + n].sum())
+                held = best[i]
+                if held is None or score > held[0]:
+                    best[i] = (score, padded[start : start + n + 2 * lag].T)
+        for ev, found_epoch in zip(rec.events, best, strict=True):
+            if found_epoch is not None:
+                found.setdefault(ev.label, []).append(found_epoch[1])
                 who.setdefault(ev.label, []).append(rec.meta.get("subject", ""))
     return {
         label: EpochSet(label, np.stack(ctxs), tuple(who[label]))
