@@ -13,11 +13,12 @@ highest score wins (a tie goes to the gesture listed first). After a
 detection, the next ``latency`` samples (1 s) are not analysed; they still
 enter the window, so matching restarts on real, contiguous data.
 
-Per sample the cost is fixed: the sample is written twice into a
-preallocated ring of ``2N`` columns (so the window is always one contiguous
-view), the running sums for mean and variance are updated with the entering
-and leaving values, and one batched matrix product does one length-``N`` dot
-product per template and signal. Nothing is allocated and no history is
+Per sample the cost is fixed: the sample and its square are written as one
+row, twice, into a preallocated ring of ``2N`` rows (so the window is always
+one contiguous view), the running sums of ``x`` and ``x^2`` (mean and
+variance) are updated with the entering row minus the leaving one, and one
+batched matrix product does one length-``N`` dot product per template and
+signal. Nothing is allocated and no history is
 re-scanned; every ``_REFRESH`` samples the sums are recomputed from the
 window to cancel floating-point drift (amortised O(1)). Values are stored
 relative to the first sample after a reset, which keeps the variance sums
