@@ -242,6 +242,14 @@ def test_train_adapt_personalises_a_base(
     )
     assert code == 0
     assert json.loads(out.read_text())["training"]["adapted"] is True
+    code, _, _ = _run(
+        capsys, "train", str(path), "--adapt", "starter", "--method", "correlation",
+        "--out", str(out),
+    )  # fmt: skip
+    assert code == 0
+    doc = json.loads(out.read_text())
+    assert doc["method"] == "correlation"
+    assert doc["training"]["sources"] == "generated"
 
 
 @pytest.mark.parametrize(

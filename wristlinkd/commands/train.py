@@ -27,7 +27,7 @@ better trained), default (the best measured; now correlation).
 examples:
   wristlinkd train my-gestures.csv --out my.json
   wristlinkd train --dataset grwd grwd_gestures.npz --subjects 0-30 --out t.json
-  wristlinkd train me.csv --adapt starter.json --out me.json   # personalise
+  wristlinkd train me.csv --adapt starter --out me.json   # personalise
 """
 
 
@@ -43,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--adapt",
         metavar="BASE",
-        help="personalise the model file BASE with these recordings instead",
+        help="personalise the model file BASE ('starter': the shipped one) instead",
     )
     parser.add_argument(
         "--option",
@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from wristlinkd.core import methods
-    from wristlinkd.datasets.models import read_model
+    from wristlinkd.datasets.models import read_model, starter_model
 
     try:
         options = parse_options(args.option)
@@ -75,7 +75,11 @@ def run(args: argparse.Namespace) -> int:
                 )
             training = methods.TrainingData(data.gestures, data.negatives)
             if args.adapt:
-                base = read_model(args.adapt)
+                base = (
+                    starter_model(args.method)
+                    if args.adapt == "starter"
+                    else read_model(args.adapt)
+                )
                 trained = methods.adapt_model(args.method, base, training, options)
             else:
                 trained = methods.train_model(
