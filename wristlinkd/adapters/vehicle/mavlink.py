@@ -1,0 +1,357 @@
+"""The default vehicle backend: pymavlink's dialect as a codec over asyncio.
+
+Bytes move through :mod:`wristlinkd.adapters.vehicle.transport` (UDP, TCP,
+serial); pymavlink's generated ``ardupilotmega`` dialect object frames,
+checks, signs and encodes them (``parse_buffer`` / ``pack``). There is no
+``recv_match`` loop and no thread: received bytes are decoded in the
+transport's callback (:class:`~wristlinkd.adapters.vehicle.engine.LinkEngine`)
+and commands are coroutines awaiting their COMMAND_ACK.
+
+On the wire (issue 5, FIRMWARE-NOTES.md):
+
+* identity: the vehicle's system id, component 191 (MAV_COMP_ID_ONBOARD_COMPUTER),
+  HEARTBEAT type MAV_TYPE_ONBOARD_CONTROLLER at 1 Hz, so the GCS failsafe
+  (which watches the GCS's system id) is not masked; until the vehicle is
+  heard we speak as system 1, so a link that waits for us still starts;
+* setpoints: SET_POSITION_TARGET_LOCAL_NED, MAV_FRAME_BODY_NED (8), type_mask
+  1479, sent only when the daemon calls ``stream``;
+* commands: COMMAND_LONG, resent with the confirmation counted up until a
+  COMMAND_ACK arrives (IN_PROGRESS extends the wait); NaN for unused
+  parameters on PX4, 0 on ArduPilot;
+* flips (ArduCopter): RC_CHANNELS_OVERRIDE from the GCS's system id (ArduPilot
+  takes overrides only from ``SYSID_MYGCS``) at 10 Hz, GUIDED -> ALT_HOLD ->
+  FLIP -> (ALT_HOLD by itself) -> GUIDED, overrides released with zeros;
+* MAVLink 2 signing with a key from a file: we sign everything; the vehicle's
+  unsigned frames are accepted only until it has signed once.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as dialect
+
+from wristlinkd.adapters.vehicle.autopilots import COPTER_ALT_HOLD, COPTER_FLIP
+from wristlinkd.adapters.vehicle.base import Clock, VehicleLinkSettings
+from wristlinkd.adapters.vehicle.engine import (
+    COMPONENT_ID,
+    MAV_AUTOPILOT_INVALID,
+    RESULT_ACCEPTED,
+    RESULT_IN_PROGRESS,
+    RESULTS,
+    SETPOINT_FRAME,
+    SETPOINT_TYPE_MASK,
+    TELEMETRY_RATES_HZ,
+    LinkEngine,
+    StepFailed,
+)
+from wristlinkd.adapters.vehicle.tlog import TlogWriter
+from wristlinkd.core.machine_types import FlipDirection
+
+__all__ = [
+    "COMPONENT_ID",
+    "SETPOINT_FRAME",
+    "SETPOINT_TYPE_MASK",
+    "TELEMETRY_RATES_HZ",
+    "MavlinkLink",
+]
+
+log = logging.getLogger(__name__)
+
+_MAV_TYPE_ONBOARD_CONTROLLER = 18
+_MAV_STATE_ACTIVE = 4
+_RADIO_STATUS = 109
+#: Seconds from the Unix epoch to MAVLink signing's epoch (2015-01-01).
+_SIGNING_EPOCH_S = 1420070400
+#: RC_CHANNELS_OVERRIDE: 65535 leaves a channel to the radio, 0 releases it
+#: (channels 1-8); for channels 9-18 0 means "ignore".
+_RC_IGNORE = 65535
+_RC_RELEASE = 0
+_RC_MID = 1500
+#: ArduCopter flips left when the roll stick is left of centre at FLIP's
+#: start (mode_flip.cpp); this is a small deflection, well under 40 degrees.
+_RC_ROLL_LEFT = 1400
+_RC_PERIOD_S = 0.1
+
+
+class MavlinkLink(LinkEngine):
+    """A :class:`~wristlinkd.adapters.vehicle.base.VehicleLink` on pymavlink.
+
+    Args:
+        settings: the link's parameters.
+        clock: monotonic seconds (defaults to the running loop's clock).
+        wall_clock: Unix seconds, for .tlog stamps and signing timestamps.
+        tlog: where to log every frame sent and received, or ``None``.
+    """
+
+    def __init__(
+        self,
+        settings: VehicleLinkSettings,
+        *,
+        clock: Clock | None = None,
+        wall_clock: Callable[[], float] = time.time,
+        tlog: TlogWriter | None = None,
+    ) -> None:
+        self._badsig_seen = 0
+        self._wall = wall_clock
+        mav = self._codec(settings, 1, COMPONENT_ID)
+        super().__init__(settings, mav, clock=clock, wall_clock=wall_clock, tlog=tlog)
+        self._mav = mav
+        self._gcs_mav = self._codec(settings, settings.gcs_system_id, COMPONENT_ID)
+        self._pending: dict[int, asyncio.Future[Any]] = {}
+        self._command_locks: dict[int, asyncio.Lock] = {}
+        self._rc_task: asyncio.Task[None] | None = None
+        self._rc_roll = _RC_MID
+        self._rc_active = False
+
+    # -- LinkEngine hooks --------------------------------------------------------
+
+    async def _started(self) -> None:
+        self._spawn(self._heartbeat_loop(), "heartbeat")
+
+    async def _closing(self) -> None:
+        if self._rc_active:
+            self._send_rc_release()
+
+    def _identified(self, system_id: int) -> None:
+        self._mav.srcSystem = system_id
+
+    def _send_setpoint(
+        self,
+        time_boot_ms: int,
+        target: tuple[int, int],
+        velocity: tuple[float, float, float],
+        yaw_rate: float,
+    ) -> bool:
+        vx, vy, vz = velocity
+        self._send(
+            self._mav.set_position_target_local_ned_encode(
+                time_boot_ms,
+                target[0],
+                target[1],
+                SETPOINT_FRAME,
+                SETPOINT_TYPE_MASK,
+                0.0,
+                0.0,
+                0.0,
+                vx,
+                vy,
+                vz,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                yaw_rate,
+            )
+        )
+        return True
+
+    async def _command(self, name: str, command: int, params: Sequence[float]) -> None:
+        if self._target is None or not self._link_ok:
+            raise StepFailed(f"{name}: vehicle link lost")
+        lock = self._command_locks.setdefault(command, asyncio.Lock())
+        async with lock:
+            loop = asyncio.get_running_loop()
+            since = self._now()
+            attempts = self.settings.command_attempts
+            for attempt in range(attempts):
+                if not self._link_ok:
+                    raise StepFailed(f"{name}: vehicle link lost")
+                future: asyncio.Future[Any] = loop.create_future()
+                self._pending[command] = future
+                sysid, compid = self._target
+                self._send(
+                    self._mav.command_long_encode(
+                        sysid, compid, command, attempt, *params
+                    )
+                )
+                try:
+                    async with asyncio.timeout(self.settings.command_timeout_s):
+                        ack = await asyncio.shield(future)
+                except StepFailed as e:
+                    raise StepFailed(f"{name}: {e}") from None
+                except TimeoutError:
+                    log.debug("%s: no COMMAND_ACK (attempt %d)", name, attempt + 1)
+                    continue
+                finally:
+                    self._pending.pop(command, None)
+                log.debug("%s: result %d (attempt %d)", name, ack.result, attempt + 1)
+                if ack.result == RESULT_ACCEPTED:
+                    return
+                result = RESULTS.get(ack.result, f"result {ack.result}")
+                raise StepFailed(f"{name}: {result}{self._said_since(since)}")
+        raise StepFailed(
+            f"{name}: no COMMAND_ACK after {attempts} attempts{self._no_ack_hint()}"
+        )
+
+    def _on_command_ack(self, msg: Any) -> None:
+        future = self._pending.get(msg.command)
+        if future is not None and not future.done():
+            if msg.result == RESULT_IN_PROGRESS:
+                log.debug("command %d in progress (%s %%)", msg.command, msg.progress)
+                return
+            future.set_result(msg)
+
+    def _link_lost(self) -> None:
+        for future in self._pending.values():
+            if not future.done():
+                future.set_exception(StepFailed("vehicle link lost"))
+
+    def _no_ack_hint(self) -> str:
+        if self._vehicle_signs and self.settings.signing_key is None:
+            return (
+                "; the autopilot signs its traffic and ignores unsigned "
+                "commands: set vehicle.signing_key_file"
+            )
+        if self.settings.signing_key is not None and self._bad_signatures:
+            return "; the vehicle's signatures fail: wrong signing key?"
+        return ""
+
+    def _signing_state(self) -> str:
+        if self.settings.signing_key is None:
+            return "vehicle signs, we do not" if self._vehicle_signs else "off"
+        if self._bad_signatures and not self._vehicle_signs:
+            return "bad signatures from the vehicle: wrong key?"
+        if self._vehicle_signs or not self._heard:
+            return "on"
+        return "on (vehicle unsigned)"
+
+    # -- the flip ----------------------------------------------------------------
+
+    async def _ardupilot_flip(self, direction: FlipDirection) -> None:
+        t = self._tracker
+        step_s = self.settings.flip_step_timeout_s
+        self._rc_roll = _RC_MID
+        self._rc_active = True
+        self._rc_task = self._spawn(self._rc_override_loop(), "rc override")
+        done = False
+        try:
+            # Throttle at mid before ALT_HOLD, or it descends (FIRMWARE-NOTES).
+            self._send_rc()
+            await self._set_mode(COPTER_ALT_HOLD)
+            if direction is FlipDirection.LEFT:
+                self._rc_roll = _RC_ROLL_LEFT
+                self._send_rc()
+            seen = self._heartbeats
+            await self._set_mode(COPTER_FLIP, confirm=False)
+            self._rc_roll = _RC_MID
+            self._send_rc()
+            # Every heartbeat after FLIP's ack shows FLIP until the roll ends;
+            # then ArduCopter returns to ALT_HOLD by itself (~1.2 s).
+            await self._until(
+                lambda: (
+                    self._heartbeats > seen and t.custom_mode != COPTER_FLIP.custom_mode
+                ),
+                step_s,
+                "waiting for the flip to end",
+            )
+            if t.custom_mode != COPTER_ALT_HOLD.custom_mode:
+                raise StepFailed(f"the flip ended in {t.mode}, not ALT_HOLD")
+            await self._set_mode(self._guided)
+            done = True
+        finally:
+            self._stop_rc()
+            if (
+                not done
+                and not self._closed
+                and self._link_ok
+                and t.custom_mode != self._guided.custom_mode
+            ):
+                # Best effort: back under guided control before reporting.
+                with contextlib.suppress(StepFailed):
+                    await self._set_mode(self._guided)
+
+    def _send_rc(self) -> None:
+        self._send_rc_channels((self._rc_roll, _RC_MID, _RC_MID, _RC_MID), _RC_IGNORE)
+
+    def _send_rc_release(self) -> None:
+        for _ in range(3):
+            self._send_rc_channels((_RC_RELEASE,) * 4, _RC_RELEASE)
+
+    def _send_rc_channels(self, sticks: tuple[int, ...], aux: int) -> None:
+        if self._target is None:
+            return
+        sysid, compid = self._target
+        self._send(
+            self._gcs_mav.rc_channels_override_encode(
+                sysid, compid, *sticks, aux, aux, aux, aux, *([0] * 10)
+            ),
+            self._gcs_mav,
+        )
+
+    async def _rc_override_loop(self) -> None:
+        """Stream RC overrides: ArduPilot drops them after RC_OVERRIDE_TIME."""
+        while True:
+            self._send_rc()
+            await asyncio.sleep(_RC_PERIOD_S)
+
+    def _stop_rc(self) -> None:
+        if self._rc_task is not None:
+            self._rc_task.cancel()
+            self._rc_task = None
+        if self._rc_active:
+            self._rc_active = False
+            self._send_rc_release()
+
+    # -- the codec -----------------------------------------------------------------
+
+    def _codec(
+        self, settings: VehicleLinkSettings, system_id: int, component_id: int
+    ) -> Any:
+        mav = dialect.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        mav.robust_parsing = True
+        key = settings.signing_key
+        if key is not None:
+            mav.signing.secret_key = key
+            mav.signing.sign_outgoing = True
+            mav.signing.link_id = 1
+            mav.signing.timestamp = self._signing_timestamp()
+            mav.signing.allow_unsigned_callback = self._allow_unsigned
+        return mav
+
+    def _allow_unsigned(self, mav: Any, msg_id: int) -> bool:
+        # pymavlink asks this for unsigned frames and for frames whose
+        # signature failed; the latter just bumped badsig_count. Those are
+        # never accepted (someone else's key, or tampering). Unsigned frames
+        # are accepted until the vehicle has signed once (an autopilot with no
+        # key does not sign), then only RADIO_STATUS, as ArduPilot does.
+        bad = mav.signing.badsig_count != self._badsig_seen
+        self._badsig_seen = mav.signing.badsig_count
+        if bad:
+            return False
+        return not self._vehicle_signs or msg_id == _RADIO_STATUS
+
+    def _signing_timestamp(self) -> int:
+        """Return now in signing's units: 10 us since 2015-01-01."""
+        return max(0, int((self._wall() - _SIGNING_EPOCH_S) * 100_000))
+
+    def _send(self, msg: Any, mav: Any | None = None) -> None:
+        mav = self._mav if mav is None else mav
+        if mav.signing.sign_outgoing:
+            mav.signing.timestamp = max(
+                mav.signing.timestamp, self._signing_timestamp()
+            )
+        buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) % 256
+        if self._transport is not None:
+            self._transport.send(buf)
+        if self._tlog is not None:
+            self._tlog.write(buf)
+
+    async def _heartbeat_loop(self) -> None:
+        while True:
+            self._send(
+                self._mav.heartbeat_encode(
+                    _MAV_TYPE_ONBOARD_CONTROLLER,
+                    MAV_AUTOPILOT_INVALID,
+                    0,
+                    0,
+                    _MAV_STATE_ACTIVE,
+                )
+            )
+            await asyncio.sleep(1.0)
