@@ -292,11 +292,11 @@ def test_an_event_across_a_gap_gives_one_epoch() -> None:
     """A gap inside an event splits the stream, not the repetition."""
     rec = _recording("up", 1, reps=1)
     e = rec.events[0]
-    data = rec.data.copy()
-    early = data[:, 0] < e.start_ms + 300
-    data[~early, 0] += 400.0  # a 400 ms hole in the middle of the gesture
-    moved = Recording(
-        meta={}, data=data, events=(GestureEvent(e.start_ms, e.end_ms + 400, "up"),)
-    )
-    sets = collect_epochs([moved], replace(PAPER, n=10, max_lag=2))
-    assert len(sets["up"]) == 1
+    # A 400 ms hole early (the later part wins) and late (the earlier wins).
+    for cut_ms in (e.start_ms + 300, e.end_ms - 150):
+        data = rec.data.copy()
+        data[data[:, 0] >= cut_ms, 0] += 400.0
+        ev = GestureEvent(e.start_ms, e.end_ms + 400, "up")
+        moved = Recording(meta={}, data=data, events=(ev,))
+        sets = collect_epochs([moved], replace(PAPER, n=10, max_lag=2))
+        assert len(sets["up"]) == 1
