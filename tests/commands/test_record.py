@@ -94,3 +94,19 @@ def test_a_bad_plan_is_a_usage_error(tmp_path: Path) -> None:
     from wristlinkd.cli import main
 
     assert main(["record", "--out", str(tmp_path / "x.csv"), "--repetitions", "0"]) == 2
+
+
+def test_generated_session_needs_no_watch(tmp_path: Path) -> None:
+    """--generated writes a labelled generated recording; unknown labels refused."""
+    from wristlinkd.cli import main
+
+    out = tmp_path / "demo.csv"
+    argv = ["record", "--generated", "--out", str(out), "--labels", "up,circle",
+            "--repetitions", "2", "--seed", "4"]  # fmt: skip
+    assert main(argv) == 0
+    rec = parse_recording(out.read_text())
+    assert [e.label for e in rec.events] == ["up", "circle_cw", "up", "circle_cw"]
+    assert rec.has("qw", "roll", "lx", "gx")
+    assert rec.meta["subject"] == "generated-4"
+    bad = ["record", "--generated", "--out", str(out), "--labels", "wave"]
+    assert main(bad) == 2

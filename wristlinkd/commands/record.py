@@ -29,8 +29,9 @@ recording (README "Gestures": the recording format), ready for
 `wristlinkd train`.
 
   wristlinkd record --out me.csv                      # 5 gestures x 10
+  wristlinkd record --generated --out demo.csv        # no watch: generated
   wristlinkd train me.csv --out me.json               # your own templates
-  wristlinkd train me.csv --adapt starter.json --out me.json   # or adapt
+  wristlinkd train me.csv --adapt starter --out me.json   # or adapt the starter
 """
 
 
@@ -53,6 +54,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ready-s", type=float, default=1.2, help="get-ready time")
     parser.add_argument("--window-s", type=float, default=2.5, help="time per gesture")
     parser.add_argument("--rest-s", type=float, default=1.5, help="rest after each")
+    parser.add_argument(
+        "--generated",
+        action="store_true",
+        help="no watch: write a generated session of --labels x --repetitions "
+        "(the kinematic forearm model; circle means circle_cw)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed for --generated")
     parser.add_argument(
         "--watch-timeout-s",
         type=float,
@@ -97,8 +105,46 @@ def run(args: argparse.Namespace) -> int:
         raise
     except (UsageError, ValueError) as e:
         return fail(str(e), code=ExitCode.USAGE)
+    if args.generated:
+        return _generated(plan, args)
     token = args.token or config.watch.token
     return asyncio.run(_record(plan, address.host, address.port, token, args))
+
+
+def _generated(plan: SessionPlan, args: argparse.Namespace) -> int:
+    """Write a generated session (for replay, demos and trying things out)."""
+    import numpy as np
+
+    from wristlinkd.core.forearm import GESTURE_LABELS, generate_session, random_person
+    from wristlinkd.core.recording import format_recording
+
+    labels = [
+        "circle_cw" if plan.label_of(i) == "circle" else plan.label_of(i)
+        for i in range(plan.total)
+    ]
+    unknown = sorted(set(labels) - set(GESTURE_LABELS))
+    if unknown:
+        return fail(
+            f"the generator has no gesture {unknown[0]!r}",
+            f"it has {', '.join(GESTURE_LABELS)}",
+            ExitCode.USAGE,
+        )
+    rng = np.random.default_rng(args.seed)
+    rec = generate_session(
+        rng,
+        random_person(rng),
+        labels,
+        meta={
+            "subject": args.subject or f"generated-{args.seed}",
+            "source": "generated",
+        },
+    )
+    try:
+        Path(args.out).write_text(format_recording(rec), encoding="utf-8")
+    except OSError as e:
+        return fail(f"cannot write {args.out}: {e.strerror}")
+    print(f"generated {len(labels)} repetitions -> {args.out}", file=sys.stderr)
+    return int(ExitCode.OK)
 
 
 def _haptic_for(prompt: Prompt) -> tuple[float, float] | None:
