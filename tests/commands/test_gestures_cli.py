@@ -29,6 +29,8 @@ def paper_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
             "train",
             "--generated",
             "3",
+            "--generated-motion-s",
+            "8",
             "--generated-reps",
             "3",
             "--method",
@@ -52,6 +54,8 @@ def test_train_writes_a_model_and_reports_kept_repetitions(
         "train",
         "--generated",
         "2",
+        "--generated-motion-s",
+        "8",
         "--generated-reps",
         "2",
         "--method",
@@ -79,6 +83,8 @@ def test_evaluate_json_has_the_contract_figures(
         "paper",
         "--generated",
         "2",
+        "--generated-motion-s",
+        "8",
         "--generated-reps",
         "2",
         "--seed",
@@ -133,6 +139,8 @@ def test_cross_validation_and_personalisation(
         "3",
         "--generated",
         "3",
+        "--generated-motion-s",
+        "8",
         "--generated-reps",
         "2",
         "--adapt-reps",
@@ -144,6 +152,7 @@ def test_cross_validation_and_personalisation(
     assert fig["cv_subjects"] == 3
     assert len(fig["folds"]) == 3
     assert fig["folds"][0]["subjects"] == ["gen-0"]
+    assert fig["folds"][0]["model"] == {"n": 35, "theta": 0.75, "rate_hz": 50.0}
     row = fig["personalisation"][0]
     assert row["reps"] == 1
     assert row["people"] == 3
@@ -155,6 +164,8 @@ def test_cross_validation_and_personalisation(
         "paper",
         "--generated",
         "2",
+        "--generated-motion-s",
+        "8",
         "--generated-reps",
         "2",
         "--adapt-reps",
@@ -178,6 +189,8 @@ def test_dtw_baseline_side_by_side(
         "3",
         "--generated",
         "3",
+        "--generated-motion-s",
+        "8",
         "--generated-reps",
         "2",
         "--json",
@@ -199,6 +212,8 @@ def test_dtw_baseline_side_by_side(
         "3",
         "--generated",
         "3",
+        "--generated-motion-s",
+        "8",
         "--generated-reps",
         "1",
     )
@@ -227,6 +242,14 @@ def test_train_adapt_personalises_a_base(
     )
     assert code == 0
     assert json.loads(out.read_text())["training"]["adapted"] is True
+    code, _, _ = _run(
+        capsys, "train", str(path), "--adapt", "starter", "--method", "correlation",
+        "--out", str(out),
+    )  # fmt: skip
+    assert code == 0
+    doc = json.loads(out.read_text())
+    assert doc["method"] == "correlation"
+    assert doc["training"]["sources"] == "generated"
 
 
 @pytest.mark.parametrize(
@@ -239,6 +262,8 @@ def test_train_adapt_personalises_a_base(
                 "train",
                 "--generated",
                 "1",
+                "--generated-motion-s",
+                "8",
                 "--generated-reps",
                 "1",
                 "--method",
@@ -253,6 +278,8 @@ def test_train_adapt_personalises_a_base(
                 "evaluate",
                 "--generated",
                 "1",
+                "--generated-motion-s",
+                "8",
                 "--generated-reps",
                 "1",
                 "--subjects",
@@ -268,13 +295,25 @@ def test_train_adapt_personalises_a_base(
                 "dtw-baseline",
                 "--generated",
                 "1",
+                "--generated-motion-s",
+                "8",
                 "--generated-reps",
                 "1",
             ],
             ExitCode.USAGE,
         ),
         (
-            ["evaluate", "--generated", "1", "--generated-reps", "1", "--option", "n"],
+            [
+                "evaluate",
+                "--generated",
+                "1",
+                "--generated-motion-s",
+                "8",
+                "--generated-reps",
+                "1",
+                "--option",
+                "n",
+            ],
             ExitCode.DATAERR,
         ),
         (
@@ -282,6 +321,8 @@ def test_train_adapt_personalises_a_base(
                 "evaluate",
                 "--generated",
                 "1",
+                "--generated-motion-s",
+                "8",
                 "--generated-reps",
                 "1",
                 "--adapt-reps",
@@ -294,6 +335,8 @@ def test_train_adapt_personalises_a_base(
                 "evaluate",
                 "--generated",
                 "1",
+                "--generated-motion-s",
+                "8",
                 "--generated-reps",
                 "1",
                 "--templates",
@@ -324,6 +367,8 @@ def test_unwritable_output(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
         "train",
         "--generated",
         "1",
+        "--generated-motion-s",
+        "8",
         "--generated-reps",
         "1",
         "--method",

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from tests.conftest import WAIT_S
 from wristlinkd.adapters.watch_client import stream
@@ -63,7 +64,7 @@ async def test_guided_session_writes_a_labelled_recording(tmp_path: Path) -> Non
     assert saved.meta["subject"] == "tester"
     assert saved.has("roll", "pitch", "yaw", "lx", "ly", "lz")
     first = saved.events[0]
-    assert first.end_ms - first.start_ms == 400.0
+    assert first.end_ms - first.start_ms == pytest.approx(400.0)
     assert saved.t_ms[0] <= first.start_ms <= saved.t_ms[-1]
 
 
@@ -93,3 +94,19 @@ def test_a_bad_plan_is_a_usage_error(tmp_path: Path) -> None:
     from wristlinkd.cli import main
 
     assert main(["record", "--out", str(tmp_path / "x.csv"), "--repetitions", "0"]) == 2
+
+
+def test_generated_session_needs_no_watch(tmp_path: Path) -> None:
+    """--generated writes a labelled generated recording; unknown labels refused."""
+    from wristlinkd.cli import main
+
+    out = tmp_path / "demo.csv"
+    argv = ["record", "--generated", "--out", str(out), "--labels", "up,circle",
+            "--repetitions", "2", "--seed", "4"]  # fmt: skip
+    assert main(argv) == 0
+    rec = parse_recording(out.read_text())
+    assert [e.label for e in rec.events] == ["up", "circle_cw", "up", "circle_cw"]
+    assert rec.has("qw", "roll", "lx", "gx")
+    assert rec.meta["subject"] == "generated-4"
+    bad = ["record", "--generated", "--out", str(out), "--labels", "wave"]
+    assert main(bad) == 2

@@ -247,7 +247,7 @@ def test_train_params_are_validated(kwargs: dict[str, object]) -> None:
 
 
 def test_adaptation_moves_templates_toward_the_person() -> None:
-    """Prior weight 0 gives the person's mean; a huge prior keeps the base."""
+    """Prior 0 gives the person's own template; a huge prior keeps the base's shape."""
     base_recs = [_recording("up", 1), _recording("down", 2)]
     base, _ = build_templates(collect_epochs(base_recs, PAPER), PAPER, RNG(0))
     me = [_recording("up", 9, reps=3)]
@@ -260,9 +260,43 @@ def test_adaptation_moves_templates_toward_the_person() -> None:
     assert own.epochs[up] == 3
     assert report.kept["up"]["roll"] == 3
     kept, _ = adapt_templates(base, sets, prior_weight=1e9)
-    np.testing.assert_allclose(kept.templates, base.templates, atol=1e-6)
+    np.testing.assert_array_equal(kept.templates[down], base.templates[down])
+    # The base, only shifted to the person's phase (edge-padded re-read).
+    lag = epoch_params_for(base).max_lag
+    padded = np.pad(base.templates[up], ((0, 0), (lag, lag)), mode="edge")
+    shifts = [padded[:, lag - k : lag - k + base.n] for k in range(-lag, lag + 1)]
+    assert any(np.allclose(kept.templates[up], x, atol=1e-6) for x in shifts)
     with pytest.raises(UsageError):
         adapt_templates(base, sets, prior_weight=-1.0)
     wrong = {"up": EpochSet("up", np.zeros((1, 9, 5)), ("x",))}
     with pytest.raises(UsageError):
         adapt_templates(base, wrong)
+
+
+def test_medoid_reference_ignores_an_unrepresentative_first_epoch() -> None:
+    """With an outlier first, 'first' copies it; 'medoid' picks a typical epoch."""
+    base = np.sin(np.linspace(0, 2 * np.pi, 12))
+    rng = RNG(6)
+    rows = [list(-base)] + [list(base + rng.normal(0, 0.05, 12)) for _ in range(5)]
+    es = _epochs(rows)
+    first = TrainParams(n=12, max_lag=0, signals=(Signal.ROLL,))
+    ts_first, _ = build_templates({"up": es}, first, RNG(0))
+    np.testing.assert_allclose(ts_first.templates[0, 0], -base)  # nothing else passes
+    medoid = replace(first, reference="medoid", medoid_sample=3)
+    ts_med, _ = build_templates({"up": es}, medoid, RNG(0))
+    assert np.corrcoef(ts_med.templates[0, 0], base)[0, 1] > 0.99
+    assert ts_med.kept[0, 0] >= 3
+
+
+def test_an_event_across_a_gap_gives_one_epoch() -> None:
+    """A gap inside an event splits the stream, not the repetition."""
+    rec = _recording("up", 1, reps=1)
+    e = rec.events[0]
+    # A 400 ms hole early (the later part wins) and late (the earlier wins).
+    for cut_ms in (e.start_ms + 300, e.end_ms - 150):
+        data = rec.data.copy()
+        data[data[:, 0] >= cut_ms, 0] += 400.0
+        ev = GestureEvent(e.start_ms, e.end_ms + 400, "up")
+        moved = Recording(meta={}, data=data, events=(ev,))
+        sets = collect_epochs([moved], replace(PAPER, n=10, max_lag=2))
+        assert len(sets["up"]) == 1
