@@ -1,0 +1,153 @@
+"""Spotter training: inputs, gesture extents, augmentation, reproducibility."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from tests.core.spotter_gestures import LABELS, idle, session
+from wristlinkd.core.errors import DatasetError, UsageError
+from wristlinkd.core.recording import GestureEvent, Recording
+from wristlinkd.core.signals import GRAVITY_M_S2
+from wristlinkd.core.spotter import SpotterModel
+from wristlinkd.core.spotter_training import (
+    SpotterSettings,
+    _augment,
+    _Stream,
+    gesture_extent,
+    recording_arrays,
+    train_spotter,
+)
+
+TINY = SpotterSettings(hidden=(8,), epochs=2, copies=1, negative_copies=1)
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"rate_hz": 0.0},
+        {"l2": -1.0},
+        {"bins": 0},
+        {"copies": -1},
+        {"negative_copies": -1},
+        {"hidden": (0,)},
+        {"flip_probability": 1.5},
+        {"threshold": 0.0},
+        {"warp_min": 1.3, "warp_max": 1.2},
+    ],
+)
+def test_bad_settings_are_usage_errors(kw: dict[str, object]) -> None:
+    """Settings out of range are refused when built."""
+    with pytest.raises(UsageError):
+        SpotterSettings(**kw)  # type: ignore[arg-type]
+
+
+def test_recording_arrays_need_gyro_and_linear_or_quaternion() -> None:
+    """Gyro is required; linear acceleration falls back to the quaternion."""
+    rng = np.random.default_rng(0)
+    rec = session(rng, ["up"])
+    no_gyro = rec.data.copy()
+    no_gyro[:, 4:7] = np.nan
+    with pytest.raises(DatasetError, match="gyroscope"):
+        recording_arrays(Recording({}, no_gyro))
+    d = rec.data.copy()
+    d[:, 7:10] = np.nan
+    with pytest.raises(DatasetError, match="quaternion"):
+        recording_arrays(Recording({}, d))
+    # A watch tilted 90 deg about x: gravity reaction along +y.
+    half = np.sqrt(0.5)
+    d[:, 10:14] = [half, half, 0.0, 0.0]
+    _, acc, lin, _ = recording_arrays(Recording({}, d))
+    np.testing.assert_allclose(
+        acc - lin, [[0.0, GRAVITY_M_S2, 0.0]] * len(d), atol=1e-9
+    )
+
+
+def test_gesture_extent_finds_the_motion_inside_a_loose_event() -> None:
+    """The bout of motion is found inside a bracket; stillness gives None."""
+    st = SpotterSettings()
+    gyro = np.zeros((300, 3))
+    gyro[100:160, 2] = 2.0  # the gesture
+    gyro[200:205, 0] = 3.0  # a twitch: shorter, less energy
+    # the 0.1 s moving average crosses 0.6 rad/s one sample inside each edge
+    assert gesture_extent(gyro, 50, 250, st) == (99, 160)
+    assert gesture_extent(gyro, 0, 60, st) is None
+    assert gesture_extent(gyro, 400, 500, st) is None
+
+
+def test_training_is_reproducible_and_reports() -> None:
+    """The same data and seed give the same model file; progress is told."""
+    rng = np.random.default_rng(1)
+    gestures = [session(rng, list(LABELS)) for _ in range(2)]
+    negatives = [idle(rng, 5.0)]
+    told: list[str] = []
+    a = train_spotter(
+        gestures, negatives, np.random.default_rng(5), TINY,
+        lambda done, total, what: told.append(what),
+    )  # fmt: skip
+    b = train_spotter(gestures, negatives, np.random.default_rng(5), TINY)
+    assert a.model == b.model
+    assert any("epoch 2" in w for w in told)
+    m = SpotterModel.from_bytes(a.model)
+    assert m.labels == LABELS
+    summary = json.loads(a.model)["training"]
+    assert summary["negative_recordings"] == 1
+    assert summary["windows_per_class"]["up"] > 0
+    assert "4 labels" in a.report[0]
+
+
+def test_events_without_motion_are_skipped_and_nothing_left_is_an_error() -> None:
+    """A still event is skipped (and counted); only still events: DatasetError."""
+    rng = np.random.default_rng(2)
+    still = idle(rng, 6.0)
+    rec = Recording(still.meta, still.data, (GestureEvent(1000.0, 3000.0, "up"),))
+    with pytest.raises(DatasetError, match="no gesture windows"):
+        train_spotter([rec], [], rng, TINY)
+    with pytest.raises(DatasetError, match="no labelled gesture"):
+        train_spotter([still], [], rng, TINY)
+    moving = session(rng, ["left"])
+    late = GestureEvent(1e7, 1e7 + 1000.0, "left")  # after the recording: ignored
+    mixed = Recording(moving.meta, moving.data, (*moving.events, late))
+    out = train_spotter([mixed, rec], [], rng, TINY)
+    assert json.loads(out.model)["training"]["events_skipped_no_motion"] == 1
+
+
+def test_a_gap_splits_a_recording_into_streams() -> None:
+    """Gestures on both sides of a long gap are both used."""
+    rng = np.random.default_rng(3)
+    a, b = session(rng, ["up"]), session(rng, ["down"])
+    shift = a.data[-1, 0] + 5000.0
+    d = np.concatenate([a.data, b.data + np.eye(1, a.data.shape[1]) * shift])
+    events = (
+        *a.events,
+        *(
+            dataclasses.replace(e, start_ms=e.start_ms + shift, end_ms=e.end_ms + shift)
+            for e in b.events
+        ),
+    )
+    out = train_spotter([Recording({}, d, events)], [], rng, TINY)
+    counts = json.loads(out.model)["training"]["windows_per_class"]
+    assert counts["up"] > 0
+    assert counts["down"] > 0
+
+
+def test_flip_turns_the_watch_half_about_z() -> None:
+    """A flipped copy (no warp, gain or rotation) negates x and y, keeps z."""
+    rng = np.random.default_rng(4)
+    st = SpotterSettings(
+        flip_probability=1.0, rotation_deg=0.0, warp_min=1.0, warp_max=1.0,
+        gain_min=1.0, gain_max=1.0,
+    )  # fmt: skip
+    up = np.tile([0.0, 0.0, GRAVITY_M_S2], (50, 1))
+    lin = rng.normal(size=(50, 3))
+    gyro = rng.normal(size=(50, 3))
+    s = _augment(_Stream(up + lin, lin, gyro, ((10, 40, 0),)), rng, st)
+    flip = np.array([-1.0, -1.0, 1.0])
+    np.testing.assert_allclose(s.gyro, gyro * flip, atol=1e-12)
+    np.testing.assert_allclose(s.lin, lin * flip, atol=1e-12)
+    np.testing.assert_allclose(s.acc - s.lin, up, atol=1e-12)
+    assert s.bouts == ((10, 40, 0),)
+    assert s.channels is None
