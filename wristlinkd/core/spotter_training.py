@@ -125,7 +125,7 @@ class SpotterSettings:
     before_end_s: float = 0.5
     after_end_s: float = 0.3
     early_fraction: float = 0.45
-    tail_fraction: float = 0.6
+    tail_fraction: float = 0.3
     negative_weight: float = 3.0
     activity_rad_s: float = 0.6
     merge_s: float = 0.3
@@ -462,7 +462,12 @@ def train_spotter(
     Args:
         gestures: recordings with labelled gesture events (each event's label
             becomes a model label; the events may bracket the motion loosely).
-        negatives: recordings of motion that is not a gesture (no events used).
+            A recording without events here is a hard negative trained like
+            a gesture recording (``copies``, weight 1): what the measured
+            default did with GRWD's other gestures.
+        negatives: recordings of everyday motion (``negative_copies``,
+            ``negative_weight``; their events are ignored): GeoTec in the
+            measured default.
         rng: the only source of randomness (augmentation, initialisation,
             shuffling).
         settings: training settings (defaults: see :class:`SpotterSettings`).
