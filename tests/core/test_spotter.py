@@ -6,8 +6,9 @@ import base64
 import itertools
 import json
 import math
+import subprocess
 import sys
-import tracemalloc
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -33,6 +34,8 @@ from wristlinkd.core.spotter_training import (
 )
 
 F = len(SIGNALS)
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _random_model(
@@ -200,33 +203,54 @@ def test_detections_equal_the_batch_decisions(trained: SpotterModel) -> None:
     assert [d.score for d in online] == pytest.approx([b[2] for b in batch])
 
 
-def test_no_allocation_per_sample(trained: SpotterModel) -> None:
+#: Measures the spotter's allocations in a fresh interpreter: tracemalloc
+#: sees every thread, and by the time this test runs the suite has left
+#: threads behind (MAVSDK's core, executors) that allocate on their own.
+_ALLOCATION_PROBE = """
+import sys, tracemalloc
+import numpy as np
+from tests.core.spotter_gestures import frames, idle
+from wristlinkd.core.spotter import Spotter, SpotterModel
+model = SpotterModel.from_bytes(open(sys.argv[1], "rb").read())
+fr = frames(idle(np.random.default_rng(5), 60.0))
+warm = Spotter(model)  # warm the interpreter's own caches (numpy dispatch...)
+for f in fr:
+    warm.push(f)
+sp = Spotter(model)
+first, rest = fr[:500], fr[500:]
+tracemalloc.start()
+for f in first:
+    sp.push(f)
+base, _ = tracemalloc.get_traced_memory()
+tracemalloc.reset_peak()
+for f in rest:
+    sp.push(f)
+now, peak = tracemalloc.get_traced_memory()
+print(sp.evaluations, now - base, peak - base)
+"""
+
+
+def test_no_allocation_per_sample(trained: SpotterModel, tmp_path: Path) -> None:
     """After warm-up, pushing frames allocates no array and nothing that grows."""
-    rng = np.random.default_rng(5)
-    fr = frames(idle(rng, 60.0))
-    warm, rest = fr[:500], fr[500:]
-    sp = Spotter(trained)
-    # A line tracer (coverage) allocates on every line it sees: measure the
-    # spotter, not the tracer (these lines are covered by the other tests).
-    tracer = sys.gettrace()
-    sys.settrace(None)
-    tracemalloc.start()
-    try:
-        for f in warm:
-            sp.push(f)
-        base, _ = tracemalloc.get_traced_memory()
-        tracemalloc.reset_peak()
-        for f in rest:
-            sp.push(f)
-        now, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
-        sys.settrace(tracer)
-    assert sp.evaluations > 500
-    assert now - base < 256
+    model = tmp_path / "model.json"
+    model.write_bytes(trained.to_bytes())
+    out = subprocess.run(
+        [sys.executable, "-c", _ALLOCATION_PROBE, str(model)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=120,
+    ).stdout
+    evaluations, grown, peak = map(int, out.split())
+    assert evaluations > 500
+    # A few scalars are replaced (counters past the small-int cache, the
+    # last time): under 1 KiB. A leak of one 32-byte object per sample over
+    # these 2,500 samples would be 80 KB.
+    assert grown < 1024
     # Less than the data of the smallest array an evaluation could need
     # (the 48-wide hidden layer, float64).
-    assert peak - base < 48 * 8
+    assert peak < 48 * 8
 
 
 def test_frames_without_gyro_or_finite_values_or_order_are_counted() -> None:
