@@ -201,6 +201,9 @@ def test_px4_flight_matches_the_firmware_notes() -> None:
             for msg_id in (32, 30):
                 assert c.set_interval(msg_id, 50) == 0
             assert c.set_interval(0, 10) == 4  # PX4 keeps HEARTBEAT at 1 Hz
+            # Offboard flight: a client late by COM_OF_LOSS_T (1 s simulated) would
+            # see the failsafe, so keep the simulator slow enough for a loaded box.
+            sim.control("speedup 3")
             # No stream: OFFBOARD is accepted disarmed, but arming is refused.
             assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 6) == 0
             assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 1
@@ -210,7 +213,6 @@ def test_px4_flight_matches_the_firmware_notes() -> None:
             c.run_for(8.0, each=every(c, 0.05, lambda: c.setpoint(0.0, 0.0, -1.0, 0.0)))
             assert c.sample.height_m > 3.0
             c.run_for(3.0, each=hold)
-            sim.control("speedup 4")
 
             forward = every(c, 0.05, lambda: c.setpoint(2.0, 0.0, 0.0, 0.0))
             from_sample = len(c.samples) - 2
