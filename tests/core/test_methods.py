@@ -18,6 +18,7 @@ from wristlinkd.core.methods import (
     adapt_model,
     choose_settings,
     load_recogniser,
+    method_for,
     method_names,
     resolve,
     subject_folds,
@@ -85,6 +86,20 @@ def test_a_file_of_another_method_is_refused() -> None:
         load_recogniser("correlation", model)
     with pytest.raises(ModelError):
         adapt_model("correlation", model, TrainingData(gesture_data.gestures()))
+
+
+def test_default_runs_a_file_of_any_method() -> None:
+    """ "default" with a file selects the file's method; without one, the default."""
+    model = train_model(
+        "paper", TrainingData(gesture_data.gestures()), np.random.default_rng(0)
+    ).model
+    assert method_for("default", model).name == "paper"
+    assert method_for("paper", model).name == "paper"
+    assert method_for("default", None).name == resolve("default").name
+    assert method_for("correlation", None).name == "correlation"
+    assert isinstance(load_recogniser("default", model), TemplateRecogniser)
+    with pytest.raises(ModelError, match="unknown recognition method 'mine'"):
+        method_for("default", model.replace(b'"paper"', b'"mine"', 1))
 
 
 def test_options_are_checked() -> None:

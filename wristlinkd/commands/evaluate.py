@@ -27,7 +27,9 @@ In a gesture recording the first detection is the prediction (none = a miss)
 and any further one a false positive; in a negative recording every
 detection is a false positive, reported per minute per source.
 
-Without --templates the starter model shipped for --method is evaluated.
+Without --templates the starter model shipped for --method is evaluated;
+a --templates file runs with the method that made it (a --method other
+than default must match it).
 --cv-subjects K trains --method on the other folds' subjects instead
 (leave-subjects-out; folds deterministic by subject id). --method
 dtw-baseline runs 1-NN DTW (dtw-python) on pre-cut epochs with the same
@@ -252,7 +254,11 @@ def _stream(
             for r in data.gestures
         }
     else:
-        model = read_model(args.templates) if args.templates else starter_model(method)
+        if args.templates:
+            model = read_model(args.templates)
+            method = methods.method_for(args.method, model).name
+        else:
+            model = starter_model(method)
         recogniser = methods.load_recogniser(method, model)
         results = []
         total = len(data.gestures) + len(data.negatives)

@@ -56,6 +56,7 @@ __all__ = [
     "adapt_model",
     "choose_settings",
     "load_recogniser",
+    "method_for",
     "method_names",
     "no_progress",
     "register",
@@ -187,16 +188,35 @@ def _check_file(method: Method, model: bytes) -> None:
         )
 
 
+def method_for(name: str, model: bytes | None) -> Method:
+    """Return the method that runs ``model`` when ``name`` was selected.
+
+    ``default`` with a model file selects the method that made the file (a
+    file says which it is); without a file, the default method. Any other
+    name selects that method, and a file must have been made by it.
+
+    Raises:
+        ModelError: for an unknown name, an unreadable file, or a file made
+            by another method than the one named.
+    """
+    if name == DEFAULT and model is not None:
+        return resolve(read_model_header(model)[2])
+    method = resolve(name)
+    if model is not None:
+        _check_file(method, model)
+    return method
+
+
 def load_recogniser(method: str, model: bytes) -> Recogniser:
     """Return a fresh recogniser of ``method`` running ``model``.
 
+    ``default`` runs a file of any registered method (:func:`method_for`).
+
     Raises:
         ModelError: for an unknown method, an unreadable file, or a file
-            made by another method.
+            made by another method than the one named.
     """
-    m = resolve(method)
-    _check_file(m, model)
-    return m.load(model)
+    return method_for(method, model).load(model)
 
 
 def _check_options(m: Method, options: Options) -> None:
