@@ -16,6 +16,12 @@ Registered here:
   per epoch, a refinement pass, the informative per-gesture S* (gyroscope
   rates allowed), and N and theta chosen by cross-validation by subject on
   the training data (:func:`choose_settings`).
+* ``spotter``: a small neural network over a gravity-aligned 1.6 s sliding
+  window with a null class (:mod:`wristlinkd.core.spotter`, trained by
+  :mod:`wristlinkd.core.spotter_training`). Negatives whose ``source`` ends
+  in ``-negative`` (deliberate non-gestures recorded like gestures, e.g.
+  GRWD's twist / p / s / v) are trained as hard negatives, the others
+  (everyday motion) as weighted negatives.
 
 ``default`` is an alias: the best method measured by leave-subjects-out
 cross-validation (see README "Gestures"). Adding a method is one
@@ -35,6 +41,12 @@ from wristlinkd.core.matcher import TemplateRecogniser
 from wristlinkd.core.recogniser import Recogniser
 from wristlinkd.core.recording import Recording
 from wristlinkd.core.scoring import evaluate_results
+from wristlinkd.core.spotter import Spotter, SpotterModel
+from wristlinkd.core.spotter_training import (
+    SpotterSettings,
+    adapt_spotter,
+    train_spotter,
+)
 from wristlinkd.core.templates import TemplateSet, read_model_header
 from wristlinkd.core.training import (
     PAPER,
@@ -406,6 +418,89 @@ register(
         load=_load_templates,
         adapt=_adapt_templates,
         options=("n", "theta", "prior_weight"),
+    )
+)
+
+
+# -- the spotter ---------------------------------------------------------------
+
+#: The spotter's decision threshold unless ``threshold`` is given: nested
+#: cross-validation by subject on GRWD (inner 3-fold CV on each outer fold's
+#: training subjects, maximising accuracy subject to the false positives)
+#: chose 0.99 in all five outer folds.
+SPOTTER_THRESHOLD = 0.99
+#: Option -> how it sets :class:`SpotterSettings` (counts are rounded).
+_SPOTTER_OPTIONS: dict[str, Callable[[float], dict[str, object]]] = {
+    "threshold": lambda v: {"threshold": float(v)},
+    "epochs": lambda v: {"epochs": round(v)},
+    "copies": lambda v: {"copies": round(v)},
+    "negative_copies": lambda v: {"negative_copies": round(v)},
+    "hidden": lambda v: {"hidden": (round(v), round(v))},
+    "negative_weight": lambda v: {"negative_weight": float(v)},
+}
+#: A negative whose ``source`` ends so is a hard negative.
+HARD_NEGATIVE_SUFFIX = "-negative"
+
+
+def spotter_settings(options: Options) -> SpotterSettings:
+    """Return the training settings the options select (the rest: defaults).
+
+    Raises:
+        UsageError: for a value out of range.
+    """
+    kw: dict[str, object] = {"threshold": SPOTTER_THRESHOLD}
+    for key, value in options.items():
+        if key in _SPOTTER_OPTIONS:
+            if not math.isfinite(value):
+                raise UsageError(f"option {key} must be finite")
+            kw.update(_SPOTTER_OPTIONS[key](value))
+    return SpotterSettings(**kw)  # type: ignore[arg-type]
+
+
+def _is_hard(r: Recording) -> bool:
+    return r.meta.get("source", "").endswith(HARD_NEGATIVE_SUFFIX)
+
+
+def _train_spotter(
+    data: TrainingData,
+    rng: np.random.Generator,
+    options: Options,
+    progress: Progress,
+) -> TrainedModel:
+    hard = [r for r in data.negatives if _is_hard(r)]
+    everyday = [r for r in data.negatives if not _is_hard(r)]
+    out = train_spotter(
+        [*data.gestures, *hard], everyday, rng, spotter_settings(options), progress
+    )
+    return TrainedModel(out.model, out.report)
+
+
+def _load_spotter(model: bytes) -> Recogniser:
+    return Spotter(SpotterModel.from_bytes(model))
+
+
+def _adapt_spotter(base: bytes, data: TrainingData, options: Options) -> TrainedModel:
+    seed = options.get("seed", 0.0)
+    if not math.isfinite(seed):
+        raise UsageError("option seed must be finite")
+    out = adapt_spotter(
+        base,
+        data.gestures,
+        np.random.default_rng(abs(round(seed))),
+        epochs=round(options.get("adapt_epochs", 8.0)),
+    )
+    return TrainedModel(out.model, out.report)
+
+
+register(
+    Method(
+        name="spotter",
+        summary="a small neural network over a gravity-aligned 1.6 s sliding "
+        "window, with a null class",
+        train=_train_spotter,
+        load=_load_spotter,
+        adapt=_adapt_spotter,
+        options=(*_SPOTTER_OPTIONS, "seed", "adapt_epochs"),
     )
 )
 set_default("correlation")

@@ -56,6 +56,7 @@ from wristlinkd.core.spotter import (
 __all__ = [
     "SpotterSettings",
     "TrainedSpotter",
+    "adapt_spotter",
     "gesture_extent",
     "recording_arrays",
     "train_spotter",
@@ -393,13 +394,23 @@ def _fit(
     rng: np.random.Generator,
     st: SpotterSettings,
     progress: Progress,
+    init: tuple[Sequence[F64], Sequence[F64]] | None = None,
 ) -> tuple[list[F64], list[F64], float]:
-    """Train an MLP by Adam on standardised rows; return weights, biases, loss."""
-    ws = [
-        rng.normal(0.0, math.sqrt(2.0 / a), (a, b)).astype(np.float32)
-        for a, b in itertools.pairwise(sizes)
-    ]
-    bs = [np.zeros(b, dtype=np.float32) for b in sizes[1:]]
+    """Train an MLP by Adam on standardised rows; return weights, biases, loss.
+
+    With ``init`` the network starts from those weights and biases and the
+    weight decay pulls towards them instead of towards zero (fine-tuning).
+    """
+    if init is None:
+        ws = [
+            rng.normal(0.0, math.sqrt(2.0 / a), (a, b)).astype(np.float32)
+            for a, b in itertools.pairwise(sizes)
+        ]
+        bs = [np.zeros(b, dtype=np.float32) for b in sizes[1:]]
+    else:
+        ws = [np.asarray(w, dtype=np.float32).copy() for w in init[0]]
+        bs = [np.asarray(b, dtype=np.float32).copy() for b in init[1]]
+    anchor = [w.copy() if init is not None else np.zeros_like(w) for w in ws]
     params = ws + bs
     m1 = [np.zeros_like(p) for p in params]
     m2 = [np.zeros_like(p) for p in params]
@@ -431,7 +442,7 @@ def _fit(
             grads_w: list[NDArray[np.float32]] = [ws[0]] * len(ws)
             grads_b: list[NDArray[np.float32]] = [bs[0]] * len(bs)
             for i in range(last, -1, -1):
-                grads_w[i] = acts[i].T @ g + st.l2 * ws[i]
+                grads_w[i] = acts[i].T @ g + st.l2 * (ws[i] - anchor[i])
                 grads_b[i] = g.sum(axis=0)
                 if i > 0:
                     g = (g @ ws[i].T) * (acts[i] > 0)
@@ -553,3 +564,110 @@ def train_spotter(
         f"final training loss {loss:.4f}",
     )
     return TrainedSpotter(model.to_bytes(), report)
+
+
+def adapt_spotter(
+    base: bytes,
+    gestures: Sequence[Recording],
+    rng: np.random.Generator,
+    epochs: int = 8,
+    copies: int = 4,
+    learning_rate: float = 3e-4,
+    progress: Progress = _no_progress,
+) -> TrainedSpotter:
+    """Personalise a spotter with one person's labelled repetitions.
+
+    The person's recordings give gesture windows and, from the time around
+    the gestures, null windows (augmented ``copies`` times, as in training);
+    the first layer stays as it is (the base's features), the later layers
+    are fine-tuned from the base's weights by Adam, the weight decay pulling
+    towards the base's weights (so a few repetitions bend the base model
+    rather than replace it). Events whose label the base does not know are
+    skipped (reported).
+
+    Raises:
+        ModelError: if ``base`` is not a spotter model file.
+        DatasetError: if no repetition leaves a gesture window.
+        UsageError: for ``epochs < 1``, ``copies < 0`` or a bad rate.
+    """
+    m = SpotterModel.from_bytes(base)
+    st = SpotterSettings(
+        rate_hz=m.rate_hz,
+        bins=m.bins,
+        bin_samples=m.bin_samples,
+        epochs=epochs,
+        copies=copies,
+        learning_rate=learning_rate,
+        threshold=m.threshold,
+        max_gap_ms=m.max_gap_ms,
+    )
+    null = len(m.labels)
+    unknown = 0
+    skipped: list[str] = []
+    xs: list[F64] = [np.zeros((0, st.bins * N_SIGNALS))]
+    ys: list[NDArray[np.int64]] = [np.zeros(0, dtype=np.int64)]
+    for rec in gestures:
+        known = tuple(e for e in rec.events if e.label in m.labels)
+        unknown += len(rec.events) - len(known)
+        for s in _streams(Recording(rec.meta, rec.data, known), m.labels, st, skipped):
+            for c in range(st.copies + 1):
+                x, y = _windows(s if c == 0 else _augment(s, rng, st), null, st)
+                xs.append(x)
+                ys.append(y)
+    x = np.concatenate(xs)
+    y = np.concatenate(ys)
+    count = np.bincount(y, minlength=null + 1)
+    if (count[:null] == 0).all():
+        raise DatasetError("no gesture windows to adapt with")
+    w = 1.0 / count[y] * len(y) / np.count_nonzero(count)
+    # The base's first layer (standardisation folded in) gives the features.
+    h = np.maximum(x @ m.weights[0] + m.biases[0], 0.0) if len(m.weights) > 1 else x
+    first = 1 if len(m.weights) > 1 else 0
+    sizes = [h.shape[1], *(wt.shape[1] for wt in m.weights[first:])]
+    ws, bs, loss = _fit(
+        h.astype(np.float32),
+        y,
+        w.astype(np.float32),
+        sizes,
+        rng,
+        st,
+        progress,
+        init=(m.weights[first:], m.biases[first:]),
+    )
+    training = dict(m.training)
+    training["adapted"] = {
+        "recordings": len(gestures),
+        "windows_per_class": {
+            name: int(count[i]) for i, name in enumerate((*m.labels, "null"))
+        },
+        "events_unknown_label": unknown,
+        "events_skipped_no_motion": len(skipped),
+        "epochs": epochs,
+        "copies": copies,
+        "final_loss": round(loss, 6),
+    }
+    adapted = SpotterModel(
+        labels=m.labels,
+        rate_hz=m.rate_hz,
+        bins=m.bins,
+        bin_samples=m.bin_samples,
+        weights=(*m.weights[:first], *ws),
+        biases=(*m.biases[:first], *bs),
+        threshold=m.threshold,
+        refractory_s=m.refractory_s,
+        consecutive=m.consecutive,
+        posture_max=m.posture_max,
+        forearm_axis=m.forearm_axis,
+        max_gap_ms=m.max_gap_ms,
+        training=training,
+    )
+    report = (
+        f"spotter adapted with {len(gestures)} recordings: windows per class "
+        + ", ".join(
+            f"{k} {v}" for k, v in zip((*m.labels, "null"), count, strict=True)
+        ),
+        f"events with a label the base does not know: {unknown}; "
+        f"without motion: {len(skipped)}",
+        f"final fine-tuning loss {loss:.4f}",
+    )
+    return TrainedSpotter(adapted.to_bytes(), report)
