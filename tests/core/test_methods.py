@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -186,3 +187,80 @@ def test_theta_with_too_little_data_keeps_the_most_cautious() -> None:
     )
     assert set(utility.values()) == {0.0}
     assert (n, theta) == (40, max(THETA_GRID))
+
+
+# -- the spotter ----------------------------------------------------------------
+
+TINY_SPOTTER = {"epochs": 1, "copies": 0, "negative_copies": 0, "hidden": 8}
+
+
+def _spotter_data() -> TrainingData:
+    from tests.core.spotter_gestures import LABELS, idle, session
+
+    rng = np.random.default_rng(11)
+    gestures = [session(rng, list(LABELS)) for _ in range(2)]
+    hard = idle(rng, 4.0)
+    hard.meta["source"] = "grwd-negative"
+    everyday = idle(rng, 4.0)
+    everyday.meta["source"] = "geotec"
+    return TrainingData(gestures, [hard, everyday])
+
+
+def test_spotter_trains_loads_and_adapts_through_the_registry() -> None:
+    """train_model / load_recogniser / adapt_model round trip for spotter."""
+    from tests.core.spotter_gestures import frames, session
+    from wristlinkd.core.spotter import Spotter, SpotterModel
+
+    data = _spotter_data()
+    trained = train_model("spotter", data, np.random.default_rng(0), TINY_SPOTTER)
+    doc = json.loads(trained.model)
+    assert doc["method"] == "spotter"
+    assert doc["threshold"] == methods.SPOTTER_THRESHOLD == 0.99
+    # the source "...-negative" is a hard negative (trained like a gesture file)
+    assert doc["training"]["gesture_recordings"] == 3
+    assert doc["training"]["negative_recordings"] == 1
+    assert doc["training"]["settings"]["hidden"] == [8, 8]
+    assert doc["training"]["hard_negative_recordings"] == 1
+    assert doc["training"]["subjects"] == 1
+    rec = load_recogniser("spotter", trained.model)
+    assert isinstance(rec, Spotter)
+    assert rec.labels == ("down", "left", "right", "up")
+    assert rec.threshold == 0.99
+    assert set(rec.scores()) == set(rec.labels)
+    for f in frames(session(np.random.default_rng(3), ["up"])):
+        rec.push(f)
+    assert 0.0 <= max(rec.scores().values()) <= 1.0
+    rec.reset()
+    assert max(rec.scores().values()) == 0.0
+    mine = TrainingData([session(np.random.default_rng(4), ["up", "down"])])
+    adapted = adapt_model("spotter", trained.model, mine, {"adapt_epochs": 1})
+    assert "adapted" in SpotterModel.from_bytes(adapted.model).training
+    assert isinstance(load_recogniser("spotter", adapted.model), Spotter)
+
+
+def test_spotter_options_are_checked() -> None:
+    """A non-finite or out-of-range option is a usage error; a threshold is kept."""
+    settings = methods.spotter_settings({"threshold": 0.9, "negative_weight": 2.0})
+    assert settings.threshold == 0.9
+    assert settings.negative_weight == 2.0
+    # adaptation's options pass through training unused
+    assert methods.spotter_settings({"seed": 3.0}).threshold == 0.99
+    with pytest.raises(UsageError, match="finite"):
+        methods.spotter_settings({"epochs": math.inf})
+    with pytest.raises(UsageError):
+        methods.spotter_settings({"threshold": 1.5})
+    data = _spotter_data()
+    with pytest.raises(UsageError, match="seed"):
+        adapt_model(
+            "spotter",
+            train_model("spotter", data, np.random.default_rng(0), TINY_SPOTTER).model,
+            data,
+            {"seed": math.nan},
+        )
+    with pytest.raises(ModelError, match="made by method 'paper'"):
+        load_recogniser(
+            "spotter",
+            train_model(
+                "paper", TrainingData(gesture_data.gestures()), np.random.default_rng(0)
+            ).model,
+        )

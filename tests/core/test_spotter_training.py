@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tests.core.spotter_gestures import LABELS, idle, session
-from wristlinkd.core.errors import DatasetError, UsageError
+from wristlinkd.core.errors import DatasetError, ModelError, UsageError
 from wristlinkd.core.recording import GestureEvent, Recording
 from wristlinkd.core.signals import GRAVITY_M_S2
 from wristlinkd.core.spotter import SpotterModel
@@ -17,6 +17,7 @@ from wristlinkd.core.spotter_training import (
     SpotterSettings,
     _augment,
     _Stream,
+    adapt_spotter,
     gesture_extent,
     recording_arrays,
     train_spotter,
@@ -151,3 +152,60 @@ def test_flip_turns_the_watch_half_about_z() -> None:
     np.testing.assert_allclose(s.acc - s.lin, up, atol=1e-12)
     assert s.bouts == ((10, 40, 0),)
     assert s.channels is None
+
+
+def test_adapting_fine_tunes_the_later_layers_towards_one_person() -> None:
+    """adapt_spotter keeps the first layer, changes the rest, reports, reproduces."""
+    rng = np.random.default_rng(6)
+    base = train_spotter(
+        [session(rng, list(LABELS)) for _ in range(2)], [idle(rng, 5.0)],
+        np.random.default_rng(0), SpotterSettings(hidden=(8, 8), epochs=2, copies=0),
+    )  # fmt: skip
+    mine = session(rng, ["up", "left", "up"])
+    other = Recording(mine.meta, mine.data, (*mine.events[:2], GestureEvent(
+        mine.events[2].start_ms, mine.events[2].end_ms, "wave")))  # fmt: skip
+    told: list[str] = []
+    a = adapt_spotter(
+        base.model, [other], np.random.default_rng(1), epochs=2, copies=1,
+        progress=lambda done, total, what: told.append(what),
+    )  # fmt: skip
+    b = adapt_spotter(base.model, [other], np.random.default_rng(1), epochs=2, copies=1)
+    assert a.model == b.model
+    assert told == ["epoch 1: loss " + told[0].split()[-1], told[1]]
+    m0, m1 = SpotterModel.from_bytes(base.model), SpotterModel.from_bytes(a.model)
+    assert m1.labels == m0.labels
+    assert m1.threshold == m0.threshold
+    np.testing.assert_array_equal(m1.weights[0], m0.weights[0])
+    assert not np.array_equal(m1.weights[-1], m0.weights[-1])
+    adapted = json.loads(a.model)["training"]["adapted"]
+    assert adapted["events_unknown_label"] == 1
+    assert adapted["windows_per_class"]["up"] > 0
+    assert adapted["windows_per_class"]["down"] == 0
+    assert "1 recordings" in a.report[0]
+
+
+def test_adapting_a_single_layer_network_tunes_that_layer() -> None:
+    """With no hidden layer the one layer is fine-tuned."""
+    rng = np.random.default_rng(7)
+    base = train_spotter(
+        [session(rng, list(LABELS))], [], np.random.default_rng(0),
+        SpotterSettings(hidden=(), epochs=1, copies=0),
+    )  # fmt: skip
+    out = adapt_spotter(base.model, [session(rng, ["down"])], rng, epochs=1, copies=0)
+    m0, m1 = SpotterModel.from_bytes(base.model), SpotterModel.from_bytes(out.model)
+    assert len(m1.weights) == 1
+    assert not np.array_equal(m1.weights[0], m0.weights[0])
+
+
+def test_adapting_needs_gesture_windows_and_a_spotter_base() -> None:
+    """Only still or unknown repetitions: DatasetError; bad settings: UsageError."""
+    rng = np.random.default_rng(8)
+    base = train_spotter([session(rng, ["up"])], [], rng, TINY).model
+    still = idle(rng, 6.0)
+    rec = Recording(still.meta, still.data, (GestureEvent(1000.0, 3000.0, "up"),))
+    with pytest.raises(DatasetError, match="no gesture windows"):
+        adapt_spotter(base, [rec], rng)
+    with pytest.raises(UsageError):
+        adapt_spotter(base, [session(rng, ["up"])], rng, epochs=0)
+    with pytest.raises(ModelError):
+        adapt_spotter(b'{"format": "wristlinkd-model"}', [rec], rng)

@@ -15,6 +15,13 @@ Measured in the same run on the same generated stream:
 
 The correlations of both are also compared (``max_rho_difference`` over
 ``rho_compared`` values), so the speed-up is not bought with another answer.
+
+A ``spotter`` model (:mod:`wristlinkd.core.spotter`) has no correlation
+matcher: for it the suite measures the whole
+:class:`~wristlinkd.core.spotter.Spotter` (frame -> tilt -> resampling ->
+bins -> one network evaluation per bin) per 100 Hz input sample, and checks
+the streamed probabilities equal the batch twin's
+(``max_probability_difference``).
 """
 
 from __future__ import annotations
@@ -28,9 +35,11 @@ import numpy as np
 from wristlinkd.core.forearm import GESTURE_LABELS, Person, generate_session
 from wristlinkd.core.matcher import STD_FLOOR, Matcher, TemplateRecogniser
 from wristlinkd.core.methods import resolve
+from wristlinkd.core.recording import Recording
 from wristlinkd.core.resample import resample, signal_matrix
 from wristlinkd.core.signals import Signal
-from wristlinkd.core.templates import TemplateSet
+from wristlinkd.core.spotter import Spotter, SpotterModel, batch_probabilities
+from wristlinkd.core.templates import TemplateSet, read_model_header
 from wristlinkd.datasets.models import read_model, starter_model
 
 __all__ = ["HELP", "add_arguments", "render", "run"]
@@ -83,10 +92,12 @@ def run(args: argparse.Namespace) -> Mapping[str, object]:
     """Measure and return the figures."""
     method = resolve(args.method).name
     model = read_model(args.model) if args.model else starter_model(method)
-    ts = TemplateSet.from_bytes(model)
     rng = np.random.default_rng(0)
     person = Person(rate_hz=100.0)
     rec = generate_session(rng, person, list(GESTURE_LABELS) * 6, idle_s=(0.5, 1.5))
+    if read_model_header(model)[2] == "spotter":
+        return _spotter(SpotterModel.from_bytes(model), rec, args.samples)
+    ts = TemplateSet.from_bytes(model)
     t_ms, x_all = signal_matrix(rec)
     columns = [tuple(Signal).index(s) for s in ts.signals]
     grid = np.concatenate([seg.x for seg in resample(t_ms, x_all, ts.rate_hz)])[
@@ -147,9 +158,64 @@ def run(args: argparse.Namespace) -> Mapping[str, object]:
     }
 
 
+def _spotter(m: SpotterModel, rec: Recording, samples: int) -> Mapping[str, object]:
+    """Time the whole spotter per 100 Hz input sample; check it against batch."""
+    frames = list(rec.frames())
+    spotter = Spotter(m)
+    loops = max(1, samples // len(frames))
+    start = time.perf_counter()
+    for _ in range(loops):
+        spotter.reset()
+        for f in frames:
+            spotter.push(f)
+    us = (time.perf_counter() - start) / (loops * len(frames)) * 1e6
+    # The streamed probabilities equal the batch twin's at every evaluation.
+    d = rec.data
+    batch = batch_probabilities(m, d[:, 0], d[:, 1:4], d[:, 7:10], d[:, 4:7])
+    probs = np.concatenate([p for _, p, _ in batch])
+    spotter.reset()
+    diff, compared = 0.0, 0
+    for f in frames:
+        before = spotter.evaluations
+        spotter.push(f)
+        if spotter.evaluations > before and compared < len(probs):
+            got = np.array(list(spotter.scores().values()))
+            diff = max(diff, float(np.abs(got - probs[compared, :-1]).max()))
+            compared += 1
+    return {
+        "method": "spotter",
+        "gestures": len(m.labels),
+        "signals": 9,
+        "window_s": m.window_s,
+        "rate_hz": m.rate_hz,
+        "hidden": [w.shape[1] for w in m.weights[:-1]],
+        "evaluations_per_s": m.rate_hz / m.bin_samples,
+        "max_probability_difference": diff,
+        "probabilities_compared": compared,
+        "recogniser_us_per_input_sample": round(us, 2),
+        "input_rate_hz": 100.0,
+        "input_samples": loops * len(frames),
+        "streams_at_100hz_per_core": round(1e6 / (100.0 * us), 1),
+    }
+
+
 def render(figures: Mapping[str, object]) -> str:
     """Return the figures as text."""
     f = figures
+    if f["method"] == "spotter":
+        return "\n".join(
+            [
+                f"spotter ({f['gestures']} gestures, {f['window_s']:g} s window at "
+                f"{f['rate_hz']:g} Hz, hidden {f['hidden']}, "
+                f"{f['evaluations_per_s']:g} evaluations/s)",
+                f"  recogniser   {f['recogniser_us_per_input_sample']} us per 100 Hz "
+                f"input sample -> {f['streams_at_100hz_per_core']} streams at 100 Hz "
+                "per core",
+                f"  streamed = batch probabilities to "
+                f"{f['max_probability_difference']:.1e} over "
+                f"{f['probabilities_compared']} evaluations",
+            ]
+        )
     lines = [
         f"matcher ({f['method']}: {f['gestures']} gestures x {f['signals']} signals, "
         f"N = {f['n']} at {f['rate_hz']:g} Hz)",

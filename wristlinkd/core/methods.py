@@ -469,8 +469,15 @@ def _train_spotter(
 ) -> TrainedModel:
     hard = [r for r in data.negatives if _is_hard(r)]
     everyday = [r for r in data.negatives if not _is_hard(r)]
+    provenance: dict[str, object] = dict(_provenance(data))
+    provenance["hard_negative_recordings"] = len(hard)
     out = train_spotter(
-        [*data.gestures, *hard], everyday, rng, spotter_settings(options), progress
+        [*data.gestures, *hard],
+        everyday,
+        rng,
+        spotter_settings(options),
+        progress,
+        provenance,
     )
     return TrainedModel(out.model, out.report)
 

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -467,6 +467,7 @@ def train_spotter(
     rng: np.random.Generator,
     settings: SpotterSettings | None = None,
     progress: Progress = _no_progress,
+    provenance: Mapping[str, object] | None = None,
 ) -> TrainedSpotter:
     """Train a spotter on labelled gesture recordings and negative recordings.
 
@@ -483,6 +484,8 @@ def train_spotter(
             shuffling).
         settings: training settings (defaults: see :class:`SpotterSettings`).
         progress: told ``(done, total, what)`` as training goes.
+        provenance: where the data came from (sources, subjects...), kept in
+            the model's ``training`` summary.
 
     Returns:
         The model file and a report.
@@ -529,6 +532,7 @@ def train_spotter(
     bs[0] = bs[0] - (mu / sd) @ ws[0]
     ws[0] = ws[0] / sd[:, None]
     summary: dict[str, object] = {
+        **(provenance or {}),
         "gesture_recordings": len(gestures),
         "negative_recordings": len(negatives),
         "windows_per_class": {
