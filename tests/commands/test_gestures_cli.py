@@ -378,3 +378,51 @@ def test_unwritable_output(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     )
     assert code == int(ExitCode.FAILURE)
     assert "cannot write" in err
+
+
+TINY_SPOTTER = ("--option", "epochs=1", "--option", "copies=0",
+                "--option", "negative_copies=0", "--option", "hidden=8")  # fmt: skip
+SMALL = ("--generated", "2", "--generated-motion-s", "8", "--generated-reps", "2")
+
+
+def test_spotter_trains_evaluates_cross_validates_and_benches(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """train / evaluate (--cv-subjects, --adapt-reps) / bench matcher --method spotter."""
+    out = tmp_path / "s.json"
+    code, text, _ = _run(
+        capsys, "train", *SMALL, "--method", "spotter", *TINY_SPOTTER, "--out", str(out)
+    )
+    assert code == 0
+    assert "spotter: 24 gesture recordings, 10 negatives" in text
+    assert json.loads(out.read_text())["method"] == "spotter"
+    code, text, _ = _run(
+        capsys, "evaluate", "--method", "spotter", "--templates", str(out), *SMALL,
+        "--seed", "9", "--json",
+    )  # fmt: skip
+    assert code == 0
+    fig = json.loads(text)
+    assert fig["method"] == "spotter"
+    assert fig["gestures"] == 24
+    assert set(fig["false_positives_per_min"]) == {"generated-motion"}
+    code, text, _ = _run(
+        capsys, "evaluate", "--method", "spotter", "--cv-subjects", "2", *SMALL,
+        *TINY_SPOTTER, "--adapt-reps", "1", "--json",
+    )  # fmt: skip
+    assert code == 0
+    fig = json.loads(text)
+    assert len(fig["folds"]) == 2
+    assert fig["folds"][0]["model"] == {"rate_hz": 50.0}
+    assert fig["personalisation"][0]["people"] == 2
+    argv = ["bench", "matcher", "--method", "spotter", "--model", str(out),
+            "--samples", "2000", "--json"]  # fmt: skip
+    code, text, _ = _run(capsys, *argv)
+    assert code == 0
+    fig = json.loads(text)
+    assert fig["method"] == "spotter"
+    assert fig["recogniser_us_per_input_sample"] > 0
+    assert fig["probabilities_compared"] > 0
+    assert fig["max_probability_difference"] < 1e-9
+    code, text, _ = _run(capsys, *argv[:-1])
+    assert code == 0
+    assert "streamed = batch probabilities" in text

@@ -147,7 +147,7 @@ function showMachine(s) {
   }
 }
 
-// -- correlation bars ---------------------------------------------------------
+// -- score bars (a correlation or a probability per label) -----------------------
 
 function showScores(s) {
   const box = $('scores');
@@ -181,7 +181,7 @@ function showScores(s) {
     row.classList.toggle('last', row.dataset.label === last);
   }
   $('detection').textContent = s.last_detection
-    ? `last detection: ${s.last_detection.label} (ρ = ${s.last_detection.score.toFixed(2)})`
+    ? `last detection: ${s.last_detection.label} (score ${s.last_detection.score.toFixed(2)})`
     : 'no gesture yet';
 }
 
