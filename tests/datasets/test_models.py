@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scripts" / "build-starter-models"
 
 
-@pytest.mark.parametrize("method", ["paper", "correlation"])
+@pytest.mark.parametrize("method", ["paper", "correlation", "spotter"])
 def test_starters_come_from_generated_data(method: str) -> None:
     """Each shipped starter says it was trained on generated people only."""
     doc = json.loads(starter_model(method))
