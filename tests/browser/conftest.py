@@ -63,7 +63,9 @@ def _personal_model(path: Path) -> Path:
         for k in range(3)
         for label in GESTURE_LABELS
     ]
-    model = train_model("default", TrainingData(recordings), np.random.default_rng(2))
+    model = train_model(
+        "correlation", TrainingData(recordings), np.random.default_rng(2)
+    )
     path.write_bytes(model.model)
     return path
 

@@ -388,7 +388,7 @@ SMALL = ("--generated", "2", "--generated-motion-s", "8", "--generated-reps", "2
 def test_spotter_trains_evaluates_cross_validates_and_benches(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """train / evaluate (--cv-subjects, --adapt-reps) / bench matcher --method spotter."""
+    """train, evaluate (--cv-subjects, --adapt-reps), bench matcher: spotter."""
     out = tmp_path / "s.json"
     code, text, _ = _run(
         capsys, "train", *SMALL, "--method", "spotter", *TINY_SPOTTER, "--out", str(out)

@@ -32,7 +32,7 @@ def test_names_and_the_default_alias() -> None:
     """default resolves to the best measured method; unknown names are ModelErrors."""
     assert method_names()[0] == "default"
     assert {"paper", "correlation"} <= set(method_names())
-    assert resolve("default").name == "correlation"
+    assert resolve("default").name == "spotter"
     assert resolve("paper").name == "paper"
     with pytest.raises(ModelError, match="unknown recognition method"):
         resolve("magic")

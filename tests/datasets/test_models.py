@@ -12,6 +12,7 @@ import pytest
 from wristlinkd.cli import main
 from wristlinkd.core.errors import ModelError
 from wristlinkd.core.matcher import TemplateRecogniser
+from wristlinkd.core.spotter import Spotter
 from wristlinkd.core.templates import MAX_MODEL_BYTES, TemplateSet
 from wristlinkd.datasets.models import (
     load_recogniser,
@@ -36,9 +37,12 @@ def test_starters_come_from_generated_data(method: str) -> None:
 def test_the_daemon_loads_the_starter_when_no_model_is_configured() -> None:
     """load_recogniser(method, None) runs the method's starter; default resolves."""
     rec = load_recogniser("default", None)
-    assert isinstance(rec, TemplateRecogniser)
-    assert rec.templates.method == "correlation"
-    assert starter_name("default") == "starter-correlation.json"
+    assert isinstance(rec, Spotter)
+    assert rec.model.training["sources"] == "generated"
+    assert starter_name("default") == "starter-spotter.json"
+    corr = load_recogniser("correlation", None)
+    assert isinstance(corr, TemplateRecogniser)
+    assert corr.templates.method == "correlation"
     paper = load_recogniser("paper", starter_model("paper"))
     assert isinstance(paper, TemplateRecogniser)
     assert paper.threshold == 0.75

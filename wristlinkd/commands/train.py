@@ -22,7 +22,11 @@ a dataset (--dataset grwd PATH, with --subjects), or generated data
 (--generated PEOPLE). Prints, per gesture, how many repetitions were kept.
 
 methods: paper (SPEC's method as written), correlation (the same matcher,
-better trained), default (the best measured; now correlation).
+better trained), spotter (a small network over a gravity-aligned sliding
+window, with a null class), default (the best measured by cross-validation
+by subject; now spotter). Options (--option KEY=NUMBER) per method:
+correlation n, theta, prior_weight; spotter threshold, epochs, copies,
+negative_copies, hidden, negative_weight.
 
 examples:
   wristlinkd train my-gestures.csv --out my.json

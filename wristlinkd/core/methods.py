@@ -510,4 +510,4 @@ register(
         options=(*_SPOTTER_OPTIONS, "seed", "adapt_epochs"),
     )
 )
-set_default("correlation")
+set_default("spotter")
