@@ -24,6 +24,7 @@ from wristlinkd.core.methods import (
     subject_folds,
     train_model,
 )
+from wristlinkd.core.recording import Recording
 from wristlinkd.core.templates import TemplateSet
 from wristlinkd.core.training import correlation_params
 
@@ -199,11 +200,11 @@ def _spotter_data() -> TrainingData:
 
     rng = np.random.default_rng(11)
     gestures = [session(rng, list(LABELS)) for _ in range(2)]
-    hard = idle(rng, 4.0)
-    hard.meta["source"] = "grwd-negative"
-    everyday = idle(rng, 4.0)
-    everyday.meta["source"] = "geotec"
-    return TrainingData(gestures, [hard, everyday])
+    negatives = [
+        Recording({"subject": "n", "source": source}, idle(rng, 4.0).data)
+        for source in ("grwd-negative", "geotec")
+    ]
+    return TrainingData(gestures, negatives)
 
 
 def test_spotter_trains_loads_and_adapts_through_the_registry() -> None:
