@@ -98,3 +98,31 @@ def test_the_paper_starter_rebuilds_from_the_script_settings(tmp_path: Path) -> 
         rebuilt.templates, shipped.templates, rtol=1e-6, atol=1e-9
     )
     np.testing.assert_array_equal(rebuilt.kept, shipped.kept)
+
+
+def test_the_spotter_starter_runs_in_the_daemons_session_at_100_hz() -> None:
+    """The shipped spotter in a Runner, fed a generated 100 Hz watch one frame at
+    a time: it spots the gestures, the status shows its probabilities against
+    its threshold, and a watch change resets it."""
+    from wristlinkd.core.forearm import Person, generate_session
+    from wristlinkd.core.runner import Runner, RunnerSettings
+
+    spotter = load_recogniser("spotter", None)
+    assert isinstance(spotter, Spotter)
+    runner = Runner(RunnerSettings(), spotter)
+    labels = ["up", "left", "down", "right", "circle_cw"]
+    rec = generate_session(np.random.default_rng(5), Person(rate_hz=100.0), labels)
+    seen = []
+    for k, frame in enumerate(rec.frames()):
+        runner.on_sample(frame, now=k / 100.0)
+        d = runner.last_detection
+        if d is not None and (not seen or seen[-1] is not d):
+            seen.append(d)
+    assert [d.label for d in seen] == labels
+    status = runner.status()
+    assert status.threshold == 0.99
+    assert set(status.scores) == set(spotter.labels)
+    assert all(0.0 <= v <= 1.0 for v in status.scores.values())
+    assert spotter.evaluations > 0
+    runner.watch_changed(now=100.0)
+    assert set(runner.status().scores.values()) == {0.0}
