@@ -12,6 +12,7 @@ import pytest
 from wristlinkd.cli import main
 from wristlinkd.core.errors import ModelError
 from wristlinkd.core.matcher import TemplateRecogniser
+from wristlinkd.core.recogniser import Detection
 from wristlinkd.core.spotter import Spotter
 from wristlinkd.core.templates import MAX_MODEL_BYTES, TemplateSet
 from wristlinkd.datasets.models import (
@@ -112,7 +113,7 @@ def test_the_spotter_starter_runs_in_the_daemons_session_at_100_hz() -> None:
     runner = Runner(RunnerSettings(), spotter)
     labels = ["up", "left", "down", "right", "circle_cw"]
     rec = generate_session(np.random.default_rng(5), Person(rate_hz=100.0), labels)
-    seen = []
+    seen: list[Detection] = []
     for k, frame in enumerate(rec.frames()):
         runner.on_sample(frame, now=k / 100.0)
         d = runner.last_detection
