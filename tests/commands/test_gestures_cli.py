@@ -412,7 +412,7 @@ def test_spotter_trains_evaluates_cross_validates_and_benches(
     assert code == 0
     fig = json.loads(text)
     assert len(fig["folds"]) == 2
-    assert fig["folds"][0]["model"] == {"rate_hz": 50.0}
+    assert fig["folds"][0]["model"] == {"threshold": 0.99, "rate_hz": 50.0}
     assert fig["personalisation"][0]["people"] == 2
     argv = ["bench", "matcher", "--method", "spotter", "--model", str(out),
             "--samples", "2000", "--json"]  # fmt: skip

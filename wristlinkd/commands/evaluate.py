@@ -125,11 +125,11 @@ def _plot(
 
 
 def _settings(model: bytes) -> dict[str, object]:
-    """Return the window and threshold a model file states, if it does."""
+    """Return the window, threshold and rate a model file states, if it does."""
     import json
 
     doc = json.loads(model)
-    return {k: doc[k] for k in ("n", "theta", "rate_hz") if k in doc}
+    return {k: doc[k] for k in ("n", "theta", "threshold", "rate_hz") if k in doc}
 
 
 def _reps(text: str) -> list[int]:
