@@ -12,6 +12,8 @@ import pytest
 from wristlinkd.cli import main
 from wristlinkd.core.errors import ModelError
 from wristlinkd.core.matcher import TemplateRecogniser
+from wristlinkd.core.recogniser import Detection
+from wristlinkd.core.spotter import Spotter
 from wristlinkd.core.templates import MAX_MODEL_BYTES, TemplateSet
 from wristlinkd.datasets.models import (
     load_recogniser,
@@ -24,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scripts" / "build-starter-models"
 
 
-@pytest.mark.parametrize("method", ["paper", "correlation"])
+@pytest.mark.parametrize("method", ["paper", "correlation", "spotter"])
 def test_starters_come_from_generated_data(method: str) -> None:
     """Each shipped starter says it was trained on generated people only."""
     doc = json.loads(starter_model(method))
@@ -36,9 +38,12 @@ def test_starters_come_from_generated_data(method: str) -> None:
 def test_the_daemon_loads_the_starter_when_no_model_is_configured() -> None:
     """load_recogniser(method, None) runs the method's starter; default resolves."""
     rec = load_recogniser("default", None)
-    assert isinstance(rec, TemplateRecogniser)
-    assert rec.templates.method == "correlation"
-    assert starter_name("default") == "starter-correlation.json"
+    assert isinstance(rec, Spotter)
+    assert rec.model.training["sources"] == "generated"
+    assert starter_name("default") == "starter-spotter.json"
+    corr = load_recogniser("correlation", None)
+    assert isinstance(corr, TemplateRecogniser)
+    assert corr.templates.method == "correlation"
     paper = load_recogniser("paper", starter_model("paper"))
     assert isinstance(paper, TemplateRecogniser)
     assert paper.threshold == 0.75
@@ -94,3 +99,31 @@ def test_the_paper_starter_rebuilds_from_the_script_settings(tmp_path: Path) -> 
         rebuilt.templates, shipped.templates, rtol=1e-6, atol=1e-9
     )
     np.testing.assert_array_equal(rebuilt.kept, shipped.kept)
+
+
+def test_the_spotter_starter_runs_in_the_daemons_session_at_100_hz() -> None:
+    """The shipped spotter in a Runner, fed a generated 100 Hz watch one frame at
+    a time: it spots the gestures, the status shows its probabilities against
+    its threshold, and a watch change resets it."""
+    from wristlinkd.core.forearm import Person, generate_session
+    from wristlinkd.core.runner import Runner, RunnerSettings
+
+    spotter = load_recogniser("spotter", None)
+    assert isinstance(spotter, Spotter)
+    runner = Runner(RunnerSettings(), spotter)
+    labels = ["up", "left", "down", "right", "circle_cw"]
+    rec = generate_session(np.random.default_rng(5), Person(rate_hz=100.0), labels)
+    seen: list[Detection] = []
+    for k, frame in enumerate(rec.frames()):
+        runner.on_sample(frame, now=k / 100.0)
+        d = runner.last_detection
+        if d is not None and (not seen or seen[-1] is not d):
+            seen.append(d)
+    assert [d.label for d in seen] == labels
+    status = runner.status()
+    assert status.threshold == 0.99
+    assert set(status.scores) == set(spotter.labels)
+    assert all(0.0 <= v <= 1.0 for v in status.scores.values())
+    assert spotter.evaluations > 0
+    runner.watch_changed(now=100.0)
+    assert set(runner.status().scores.values()) == {0.0}
