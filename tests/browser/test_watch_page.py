@@ -71,7 +71,11 @@ def _fresh(daemon: DaemonProcess, page_id: str) -> dict[str, Any]:
         sample = s["last_sample"]
         pilot = s["watch"]["pilot"]
         watch = next((p for p in s["watch"]["peers"] if p["peer"] == pilot), None)
-        return bool(sample and watch and watch["watch_id"] in ids)
+        # The sample must be this page's too: the last one may still be from
+        # the watch that was the pilot before it.
+        return bool(
+            sample and watch and watch["watch_id"] in ids and sample["peer"] == pilot
+        )
 
     return daemon.wait_status(from_page)
 
