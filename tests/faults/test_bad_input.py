@@ -24,6 +24,9 @@ from wristlinkd.scenario.rig import RIG_TOKEN, Rig, RigSettings
 
 pytestmark = [pytest.mark.slow, pytest.mark.asyncio(loop_scope="module")]
 
+#: The listener's bounds with the default configuration (max_pending = 4 x max_peers).
+MAX_PEERS = 8
+MAX_PENDING = 4 * MAX_PEERS
 #: Packets per transport in CI (the bench sends 100,000 each).
 FUZZ = {"ws": 6_000, "udp": 30_000, "http": 3_000}
 
@@ -101,7 +104,8 @@ async def test_fuzzed_packets_on_every_transport(
 
 async def test_a_flood_and_a_crowd(rig: Rig, pilot: ScriptedPilot) -> None:
     """50 peers connect and 10,000 unauthenticated datagrams/s arrive for 4 s:
-    memory stays bounded, the pilot streams on unheld."""
+    each peer is answered (admitted, busy, bad token or 503), memory stays
+    bounded, the pilot streams on unheld."""
     before = await rig.status()
     sent_before = len(pilot.sent)
     told = len(pilot.states())
@@ -116,10 +120,14 @@ async def test_a_flood_and_a_crowd(rig: Rig, pilot: ScriptedPilot) -> None:
     await pilot.still(0.5)
     after = await rig.status()
     assert reports[0]["sent"] == 40_000
-    assert seen.connected == 50, seen
+    # Every peer had an answer: upgraded, or refused with 503 by the cap on
+    # connections still owing a hello (max_pending); never a reset or a hang.
+    assert seen.connected + seen.refused == 50, seen
+    assert seen.refused == seen.answers.get("http 503", 0), seen
+    assert seen.connected <= MAX_PENDING + MAX_PEERS, seen
     assert seen.answers.get("busy", 0) >= 1, seen  # max_peers held
     assert seen.answers.get("bad_token", 0) >= 1, seen
-    assert len(after["watch"]["peers"]) <= 8
+    assert len(after["watch"]["peers"]) <= MAX_PEERS
     assert rss.peak_kb - rss0 < 64 * 1024, (rss0, rss.peak_kb)  # bounded
     assert rig.d.error_lines == [], rig.d.tail()
     assert accepted(after) - accepted(before) == len(pilot.sent) - sent_before

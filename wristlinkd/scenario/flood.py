@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from websockets.asyncio.client import ClientConnection, connect
-from websockets.exceptions import ConnectionClosed, InvalidHandshake
+from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidStatus
 
 from wristlinkd.core.protocol import PROTOCOL_VERSION, Hello, encode_json
 
@@ -104,7 +104,12 @@ class AttackerProcess:
 
 @dataclass
 class CrowdReport:
-    """What a crowd of connections heard (first reply of each, or its close)."""
+    """What a crowd of connections heard (first reply of each, or its close).
+
+    ``answers`` also counts the connections refused before the upgrade, by
+    HTTP status (``"http 503"``: too many connections waiting for a hello),
+    or by exception name (a reset or a timeout: the listener did not answer).
+    """
 
     connected: int = 0
     refused: int = 0
@@ -127,8 +132,13 @@ async def crowd(
             ws: ClientConnection = await connect(
                 url, open_timeout=10, close_timeout=1, compression=None
             )
-        except (OSError, InvalidHandshake, TimeoutError):
+        except InvalidStatus as e:  # refused before the upgrade (503: busy)
             report.refused += 1
+            answers[f"http {e.response.status_code}"] += 1
+            return
+        except (OSError, InvalidHandshake, TimeoutError) as e:
+            report.refused += 1
+            answers[type(e).__name__] += 1
             return
         report.connected += 1
         kind = i % 3
