@@ -25,8 +25,14 @@ from collections.abc import Awaitable, Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from wristlinkd.config import VehicleConfig
 from wristlinkd.scenario.bugs import Bugs, buggy_runner
-from wristlinkd.scenario.flood import AttackerProcess, RssSampler, crowd
+from wristlinkd.scenario.flood import (
+    AttackerProcess,
+    RssSampler,
+    crowd,
+    udp_receive_buffer_drops,
+)
 from wristlinkd.scenario.latency import (
     LatencyRun,
     histogram_quantile_s,
@@ -53,6 +59,10 @@ SECTIONS = ("watch", "vehicle", "input", "process")
 WATCH_TIMEOUT_S = 0.3
 SETPOINT_RATE_HZ = 20.0
 _LATENCY = "wristlinkd_setpoint_latency_seconds"
+#: Goals the figures are held against (the issue's, or this suite's own).
+HEARTBEAT_TIMEOUT_S = VehicleConfig().heartbeat_timeout_s
+RSS_GROWTH_GOAL_MB = 64.0  # tests/faults/test_bad_input.py holds the same bound
+FLOOD_FACTOR_GOAL = 2.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -240,7 +250,11 @@ async def _vehicle(directory: Path, args: argparse.Namespace) -> dict[str, objec
                     }
                 )
             crashes += _crashed(rig)
-    return {"vehicle_faults": rows, "vehicle_crashes": crashes}
+    return {
+        "vehicle_faults": rows,
+        "vehicle_detect_goal_s": HEARTBEAT_TIMEOUT_S,
+        "vehicle_crashes": crashes,
+    }
 
 
 def _round(x: float | None, digits: int = 2) -> float | None:
@@ -282,6 +296,7 @@ async def _input(directory: Path, args: argparse.Namespace) -> dict[str, object]
             AttackerProcess(t, rig.d.ports[t], count=n, token=RIG_TOKEN, seed=i)
             for i, t in enumerate(("ws", "udp", "http"))
         ]
+        kernel0 = udp_receive_buffer_drops()
         for a in attackers:
             await a.start()
         try:
@@ -292,6 +307,7 @@ async def _input(directory: Path, args: argparse.Namespace) -> dict[str, object]
         finally:
             for a in attackers:
                 await a.stop()
+        kernel1 = udp_receive_buffer_drops()
         after = await rig.status()
         rejected = _delta(before["watch"]["rejected"], after["watch"]["rejected"])
         out.update(
@@ -305,6 +321,8 @@ async def _input(directory: Path, args: argparse.Namespace) -> dict[str, object]
                 },
                 "fuzz_families": sorted({f for r in reports for f in r["families"]}),
                 "rejections_by_reason": rejected,
+                "rejections_by_transport": _by_transport(rejected),
+                "udp_dropped_by_kernel_under_attack": _minus(kernel1, kernel0),
                 "pilot_latency_p50_ms_baseline": _p(base, 50),
                 "pilot_latency_p99_ms_baseline": _p(base, 99),
                 "pilot_latency_p50_ms_under_attack": _p(attacked, 50),
@@ -320,6 +338,7 @@ async def _input(directory: Path, args: argparse.Namespace) -> dict[str, object]
         )
         # Floods and crowds.
         rss0 = rig.process.rss_kb() or 0
+        kernel0 = udp_receive_buffer_drops()
         count = int(args.flood_pps * args.flood_s)
         flood = AttackerProcess(
             "udp",
@@ -344,6 +363,7 @@ async def _input(directory: Path, args: argparse.Namespace) -> dict[str, object]
                 seen = people.result()
             finally:
                 await flood.stop()
+        kernel1 = udp_receive_buffer_drops()
         await pilot.still(2.0)
         rss_after = rig.process.rss_kb() or 0
         base_p99 = percentile(base.latencies_s, 99)
@@ -355,9 +375,16 @@ async def _input(directory: Path, args: argparse.Namespace) -> dict[str, object]
                 "flood_seconds": round(float(flood_report["seconds"]), 1),
                 "peers_connecting": args.peers,
                 "peers_answers": seen.answers,
+                "peers_upgraded": seen.connected,
+                "peers_refused_before_upgrade": seen.refused,
+                "udp_dropped_by_kernel_under_flood": _minus(kernel1, kernel0),
                 "rss_mb_before": round(rss0 / 1024, 1),
                 "rss_mb_peak": round(rss.peak_kb / 1024, 1),
                 "rss_mb_after": round(rss_after / 1024, 1),
+                "rss_mb_growth_under_flood": round(
+                    max(0, rss.peak_kb - rss0) / 1024, 1
+                ),
+                "rss_mb_growth_goal": RSS_GROWTH_GOAL_MB,
                 "pilot_latency_p99_ms_under_flood": _ms(flood_p99),
                 "daemon_latency_p99_ms_under_flood": _ms(flood99),
                 "pilot_latency_factor_under_flood": round(flood_p99 / base_p99, 2)
@@ -368,6 +395,7 @@ async def _input(directory: Path, args: argparse.Namespace) -> dict[str, object]
                 )
                 if base_p99
                 else None,
+                "pilot_latency_factor_goal_under_flood": FLOOD_FACTOR_GOAL,
                 "pilot_held_under_flood": _held(pilot, flooded),
                 "input_crashes": _crashed(rig) + int(out["ws_closed_1011"] != 0),
             }
@@ -378,6 +406,18 @@ async def _input(directory: Path, args: argparse.Namespace) -> dict[str, object]
 def _held(pilot: ScriptedPilot, run: LatencyRun) -> bool:
     """Return whether the daemon left Teleoperated while the steps flew."""
     return any(s != "teleoperated" for s in run.states)
+
+
+def _minus(after: int | None, before: int | None) -> int | None:
+    return None if after is None or before is None else after - before
+
+
+def _by_transport(rejected: Mapping[str, int]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for key, n in rejected.items():
+        transport = key.split("/", 1)[0]
+        out[transport] = out.get(transport, 0) + n
+    return out
 
 
 def _delta(before: Mapping[str, int], after: Mapping[str, int]) -> dict[str, int]:
@@ -519,14 +559,15 @@ async def _bugs(directory: Path, args: argparse.Namespace) -> dict[str, object]:
 
 
 def render(figures: Mapping[str, object]) -> str:
-    """Return the figures as tables."""
+    """Return the figures as tables (units in the labels, goals in brackets)."""
     f = figures
     out = [f"fault injection ({_arrow(f.get('sections', []), ', ')})"]
     if "watch_faults" in f:
         out += [
-            "\n  watch link: last good sample -> first zero setpoint "
-            f"(goal <= {f['hold_goal_ms']} ms)",
-            f"  {'scenario':<32} {'hold ms':>8} {'stale':>6}  zero while degraded",
+            "\n  1. watch link: last good sample -> first zero setpoint "
+            f"[goal <= {f['hold_goal_ms']} ms: watch_timeout_s + one tick]",
+            f"  {'scenario':<32} {'hold ms':>8} {'stale':>6}  "
+            "zero / all setpoints while degraded; refused",
         ]
         for r in _rows(f["watch_faults"]):
             if "error" in r:
@@ -538,13 +579,16 @@ def render(figures: Mapping[str, object]) -> str:
                 f"  {_rejected(r['rejected'])}"
             )
         out.append(
-            f"  max hold {f['hold_after_watch_loss_ms_max']} ms; stale setpoints "
-            f"after a hold: {f['stale_setpoints_after_hold']}"
+            f"  hold_after_watch_loss_ms_max {f['hold_after_watch_loss_ms_max']} ms "
+            f"[<= {f['hold_goal_ms']}]; holds missing {f['holds_missing']} [0]; "
+            f"stale_setpoints_after_hold {f['stale_setpoints_after_hold']} [0]"
         )
     if "vehicle_faults" in f:
         out += [
-            "\n  vehicle link (s; detected and alarm from the fault, the rest "
-            "from its end)",
+            "\n  2. vehicle link (s; detected and alarm from the fault, restored "
+            "and flying again from its end) [silent: detected <= "
+            f"heartbeat_timeout_s {f['vehicle_detect_goal_s']} s; every end "
+            "state recoverable]",
             f"  {'autopilot':<10} {'fault':<20} {'detected':>8} {'alarm':>6} "
             f"{'restored':>8} {'flying again':>12}  end state",
         ]
@@ -562,48 +606,76 @@ def render(figures: Mapping[str, object]) -> str:
                 f"{_cell(r['restored_s']):>8} {_cell(r['recovered_s']):>12}"
                 f"  {r['end_state']}{flag}"
             )
+        out.append("  (- : nothing to detect or restore: the flight went on)")
     if "fuzz_packets" in f:
         out += [
-            "\n  bad input (fuzzed packets per transport, all at once)",
-            f"  packets: {f['fuzz_packets_by_transport']}, "
-            f"seconds: {f['fuzz_seconds_by_transport']}",
-            f"  rejections: {_rejected(f['rejections_by_reason'])}",
-            f"  pilot step latency p99: {f['pilot_latency_p99_ms_baseline']} ms "
-            f"alone, {f['pilot_latency_p99_ms_under_attack']} ms under attack "
-            f"(x{f['pilot_latency_factor_under_attack']}); the daemon's own p99 "
-            f"{f['daemon_latency_p99_ms_baseline']} / "
-            f"{f['daemon_latency_p99_ms_under_attack']} ms",
-            f"  flood: {f['flood_datagrams']} datagrams at {f['flood_pps']}/s and "
-            f"{f['peers_connecting']} peers: pilot p99 "
-            f"{f['pilot_latency_p99_ms_under_flood']} ms "
-            f"(x{f['pilot_latency_factor_under_flood']}), "
-            f"held: {f['pilot_held_under_flood']}",
+            "\n  3. bad input: fuzzed packets on every transport at once, "
+            "while the pilot streams",
+            f"  fuzz_packets {f['fuzz_packets']} per transport [>= 100000]; "
+            f"sent {f['fuzz_packets_by_transport']} in "
+            f"{f['fuzz_seconds_by_transport']} s; "
+            f"{len(_list(f['fuzz_families']))} families",
+            f"  refused by the daemon, by transport: "
+            f"{_rejected(f['rejections_by_transport'])}; UDP datagrams the "
+            f"kernel dropped (full socket buffer, host-wide): "
+            f"{_cell(f['udp_dropped_by_kernel_under_attack'])}",
+            f"  rejections by reason: {_rejected(f['rejections_by_reason'])}",
+            f"  pilot step latency p99: pilot_latency_p99_ms_baseline "
+            f"{f['pilot_latency_p99_ms_baseline']} ms, "
+            f"pilot_latency_p99_ms_under_attack "
+            f"{f['pilot_latency_p99_ms_under_attack']} ms "
+            f"(x{f['pilot_latency_factor_under_attack']}; p50 "
+            f"{f['pilot_latency_p50_ms_baseline']} / "
+            f"{f['pilot_latency_p50_ms_under_attack']} ms); the daemon's own "
+            f"p99 {f['daemon_latency_p99_ms_baseline']} / "
+            f"{f['daemon_latency_p99_ms_under_attack']} ms; pilot held: "
+            f"{f['pilot_held_under_attack']} [False]",
+            f"\n  4. flood and crowd: {f['flood_datagrams']} unauthenticated "
+            f"datagrams at {f['flood_pps']:g}/s for {f['flood_seconds']} s and "
+            f"{f['peers_connecting']} connecting peers",
+            f"  pilot p99 {f['pilot_latency_p99_ms_under_flood']} ms, "
+            f"x{f['pilot_latency_factor_under_flood']} the baseline "
+            f"[<= x{f['pilot_latency_factor_goal_under_flood']}]; pilot held: "
+            f"{f['pilot_held_under_flood']} [False]; daemon p99 "
+            f"{f['daemon_latency_p99_ms_under_flood']} ms",
             f"  RSS {f['rss_mb_before']} -> peak {f['rss_mb_peak']} -> "
-            f"{f['rss_mb_after']} MB; peers heard: {f['peers_answers']}",
+            f"{f['rss_mb_after']} MB: growth {f['rss_mb_growth_under_flood']} MB "
+            f"[< {f['rss_mb_growth_goal']:g}]",
+            f"  peers: {f['peers_upgraded']} upgraded, "
+            f"{f['peers_refused_before_upgrade']} refused before the upgrade; "
+            f"answers {_rejected(f['peers_answers'])}; UDP kernel drops "
+            f"{_cell(f['udp_dropped_by_kernel_under_flood'])}",
         ]
     if "sigkill_in_flight" in f:
-        out.append("\n  SIGKILL in flight, restarted as systemd would (s from it)")
+        out.append(
+            "\n  5. SIGKILL in flight, restarted as systemd would "
+            "(RestartSec=1s; s from the kill)"
+        )
         for r in _rows(f["sigkill_in_flight"]):
             out.append(
                 f"  {r['autopilot']!s:<10} at {r['speed_at_kill_m_s']} m/s; vehicle "
-                f"{_arrow(r['vehicle_modes'])}, braked at {r['braked_s']}; "
-                f"ready {r['ready_again_s']}, first setpoint "
-                f"{r['first_setpoint_s']}, drift {r['drift_m']} m; "
+                f"{_arrow(r['vehicle_modes'])}, braked at {r['braked_s']} s, lowest "
+                f"{r['lowest_m']} m; daemon ready {r['ready_again_s']} s, first "
+                f"setpoint {r['first_setpoint_s']} s, drift {r['drift_m']} m; "
                 f"{r['state_after']} ({r['told'] or 'landed meanwhile'}); "
-                f"flying again at {r['teleoperated_again_s']}"
+                f"flying again at {r['teleoperated_again_s']} s"
             )
         m = f["sigterm_mid_flip"]
         if isinstance(m, Mapping):
             out.append(
                 f"  SIGTERM mid-flip (in {m['mode_at_sigterm']}): exit "
                 f"{m['exit_code']} after {m['stopped_s']} s; vehicle "
-                f"{_arrow(m['vehicle_modes'])}"
+                f"{_arrow(m['vehicle_modes'])}; landed {m['landed']}"
             )
         for r in _rows(f["control_tick_bugs"]):
             detail = ", ".join(f"{k} {v}" for k, v in r.items() if k != "bug")
             out.append(f"  bug {r['bug']}: {detail}")
-    out.append(f"\n  crashes: {f['crashes']}; {f['elapsed_s']} s")
+    out.append(f"\n  crashes {f['crashes']} [0]; {f['elapsed_s']} s")
     return "\n".join(out)
+
+
+def _list(value: object) -> list[object]:
+    return list(value) if isinstance(value, list) else []
 
 
 def _arrow(items: object, sep: str = " -> ") -> str:

@@ -26,7 +26,32 @@ from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidSta
 
 from wristlinkd.core.protocol import PROTOCOL_VERSION, Hello, encode_json
 
-__all__ = ["AttackerProcess", "CrowdReport", "RssSampler", "crowd"]
+__all__ = [
+    "AttackerProcess",
+    "CrowdReport",
+    "RssSampler",
+    "crowd",
+    "udp_receive_buffer_drops",
+]
+
+_SNMP = "/proc/net/snmp"
+
+
+def udp_receive_buffer_drops(path: str = _SNMP) -> int | None:
+    """Return the host's count of UDP datagrams dropped on a full socket buffer.
+
+    Linux's ``Udp: RcvbufErrors`` (host-wide: every socket, every process);
+    ``None`` where there is no such file. A datagram the kernel drops never
+    reaches the daemon, so the daemon cannot count it among its rejections.
+    """
+    try:
+        with open(path) as f:
+            rows = [line.split() for line in f if line.startswith("Udp:")]
+    except OSError:
+        return None
+    if len(rows) < 2 or "RcvbufErrors" not in rows[0]:
+        return None
+    return int(rows[1][rows[0].index("RcvbufErrors")])
 
 
 class AttackerProcess:
