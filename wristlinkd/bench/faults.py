@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import itertools
+import json
 import math
 import tempfile
 import time
@@ -78,7 +79,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--flood-pps", type=float, default=10_000.0)
     parser.add_argument("--peers", type=int, default=50, help="connecting peers")
     parser.add_argument("--seed", type=int, default=7)
-    parser.add_argument("--dir", type=Path, help="keep the rigs' files here")
+    parser.add_argument(
+        "--dir", type=Path, help="keep the rigs' files here, and figures.json"
+    )
 
 
 def run(args: argparse.Namespace) -> Mapping[str, object]:
@@ -89,7 +92,10 @@ def run(args: argparse.Namespace) -> Mapping[str, object]:
         raise SystemExit(f"unknown section(s): {', '.join(sorted(unknown))}")
     if args.dir is not None:
         args.dir.mkdir(parents=True, exist_ok=True)
-        return asyncio.run(_run(args, wanted, args.dir))
+        figures = asyncio.run(_run(args, wanted, args.dir))
+        # The table on stdout and the JSON here come from the same run.
+        (args.dir / "figures.json").write_text(json.dumps(figures, indent=2) + "\n")
+        return figures
     with tempfile.TemporaryDirectory(prefix="wristlinkd-faults-") as d:
         return asyncio.run(_run(args, wanted, Path(d)))
 
