@@ -420,3 +420,29 @@ async def test_connections_without_a_hello_are_bounded() -> None:
         for writer in writers:
             writer.close()
         await r.server.close()
+
+
+async def test_an_address_guessing_the_token_is_refused_for_ban_s() -> None:
+    """error_limit wrong tokens from one address: its new connections get 429 for
+    ban_s; the pilot already connected from that same address streams on."""
+    r = await _make(policy={"error_limit": 3, "ban_s": 20 * TICK_S})
+    try:
+        async with r.connect() as pilot:
+            await _hello(pilot)
+            for _ in range(3):
+                async with r.connect() as guess:
+                    assert (await _hello(guess, token="guess-the-token"))[
+                        "code"
+                    ] == "bad_token"
+            with pytest.raises(InvalidStatus) as refused:
+                async with r.connect():
+                    pass
+            assert refused.value.response.status_code == 429
+            assert r.server.refused_banned == 1
+            await pilot.send(_imu(1, 0.0))
+            await next_samples(r.inbox)
+        await asyncio.sleep(25 * TICK_S)  # the ban runs out
+        async with r.connect() as again:
+            assert (await _hello(again))["type"] == "welcome"
+    finally:
+        await r.server.close()

@@ -17,6 +17,11 @@ JSON, binary frames the binary encoding; downlink is JSON text.
   motion sensors); ``/`` redirects to ``/watch``. Anything else: 404.
 * ``greeting``, when given, is sent to each watch right after its welcome
   (the daemon sends the current state, so a new screen is never blank).
+* Guessing the token costs a connection per guess, and an address whose
+  hellos had ``error_limit`` wrong tokens within ``error_window_s`` gets
+  HTTP 429 before the upgrade for ``ban_s`` (a TCP source address cannot
+  be spoofed the way a datagram's can; connections already admitted, such
+  as the pilot's, are not touched).
 * Memory is bounded whoever connects: at most ``max_pending`` connections
   may be waiting to say hello (more get HTTP 503 before the upgrade), and
   each connection queues at most ``max_queue`` frames; so the worst case is
@@ -34,6 +39,7 @@ import logging
 import math
 import ssl
 import weakref
+from collections import OrderedDict, deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from http import HTTPStatus
@@ -149,6 +155,10 @@ class WatchWebSocketServer:
         self._max_queue = max_queue
         self._busy_logged_at = -math.inf
         self.refused_busy = 0
+        #: Wrong-token hellos by source address (bounded), and banned addresses.
+        self._guesses: OrderedDict[str, deque[float]] = OrderedDict()
+        self._banned: OrderedDict[str, float] = OrderedDict()
+        self.refused_banned = 0
 
     @property
     def bound_port(self) -> int:
@@ -185,6 +195,15 @@ class WatchWebSocketServer:
                 response.headers["Location"] = "/watch"
                 return response
             return conn.respond(HTTPStatus.NOT_FOUND, f"the watch endpoint is {PATH}\n")
+        host = str(conn.remote_address[0])
+        until = self._banned.get(host)
+        if until is not None:
+            if self._clock() < until:
+                self.refused_banned += 1
+                return conn.respond(
+                    HTTPStatus.TOO_MANY_REQUESTS, "too many wrong tokens; wait\n"
+                )
+            del self._banned[host]
         if len(self._pending) >= self._max_pending:
             self.refused_busy += 1
             now = self._clock()
@@ -285,8 +304,35 @@ class WatchWebSocketServer:
         log.info("%s: refused: %s", p.peer, error.code.value)
         if count:
             self._registry.reject(p.peer, Transport.WEBSOCKET, error, self._clock())
+        if error.code is PacketErrorCode.BAD_TOKEN:
+            self._guessed(str(p.conn.remote_address[0]))
         await p.conn.send(encode_json(error_reply(error)))
         await _close(p.conn, CLOSE_POLICY, error.code.value)
+
+    def _guessed(self, host: str) -> None:
+        """Count a wrong token from ``host``; ban it past the policy's error limit."""
+        policy, now = self._registry.policy, self._clock()
+        times = self._guesses.pop(host, None) or deque()
+        self._guesses[host] = times  # the newest address last
+        times.append(now)
+        while times and times[0] <= now - policy.error_window_s:
+            times.popleft()
+        bound = 4 * policy.max_peers  # an address-spraying guesser costs no memory
+        while len(self._guesses) > bound:
+            self._guesses.popitem(last=False)
+        if len(times) < policy.error_limit:
+            return
+        del self._guesses[host]
+        self._banned[host] = now + policy.ban_s
+        while len(self._banned) > bound:
+            self._banned.popitem(last=False)
+        log.warning(
+            "ws:%s: %d wrong tokens within %g s; refusing its connections for %g s",
+            host,
+            len(times),
+            policy.error_window_s,
+            policy.ban_s,
+        )
 
     def _decode(self, message: str | bytes) -> object:
         if isinstance(message, str):
