@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import json
 import tempfile
 import time
 from collections.abc import Mapping
@@ -41,22 +42,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, default=60, help="steps per window")
     parser.add_argument("--autopilot", default="ardupilot")
     parser.add_argument("--seed", type=int, default=7)
-    parser.add_argument("--dir", type=Path, help="keep the rig's files here")
+    parser.add_argument(
+        "--dir", type=Path, help="keep the rig's files here, and figures.json"
+    )
 
 
 def run(args: argparse.Namespace) -> Mapping[str, object]:
     """Fly the soak; return the figures."""
     if args.dir is not None:
         args.dir.mkdir(parents=True, exist_ok=True)
-        return asyncio.run(_soak(args, args.dir))
+        figures = asyncio.run(_soak(args, args.dir))
+        (args.dir / "figures.json").write_text(json.dumps(figures, indent=2) + "\n")
+        return figures
     with tempfile.TemporaryDirectory(prefix="wristlinkd-soak-") as d:
         return asyncio.run(_soak(args, Path(d)))
 
 
 def _slope_per_hour(t_s: list[float], y: list[float]) -> float | None:
-    if len(t_s) < 2:
+    """Return the Theil-Sen slope (the median of the pairwise slopes), per hour.
+
+    Robust to a few windows the host disturbed (a least-squares line through
+    one 300 ms p99 among 21 ms ones is a drift of the host, not the daemon).
+    """
+    t, v = np.asarray(t_s, dtype=float), np.asarray(y, dtype=float)
+    i, j = np.triu_indices(len(t), k=1)
+    dt = t[j] - t[i]
+    keep = dt > 0
+    if not keep.any():
         return None
-    slope = float(np.polyfit(np.asarray(t_s), np.asarray(y), 1)[0])
+    slope = float(np.median((v[j] - v[i])[keep] / dt[keep]))
     return round(slope * 3600.0, 3)
 
 
@@ -130,6 +144,12 @@ async def _soak(args: argparse.Namespace, directory: Path) -> dict[str, object]:
         "rss_mb_last": windows[-1]["rss_mb"] if windows else None,
         "rss_mb_max": max((w["rss_mb"] for w in windows), default=None),
         "rss_drift_mb_per_hour": _slope_per_hour(t_s, [w["rss_mb"] for w in windows]),
+        "latency_p99_ms_median": _median([w["p99_ms"] for w in windows]),
+        "latency_p99_ms_max": max((w["p99_ms"] for w in windows), default=None),
+        "latency_p50_ms_median": _median([w["p50_ms"] for w in windows]),
+        "latency_p50_drift_ms_per_hour": _slope_per_hour(
+            t_s, [w["p50_ms"] for w in windows]
+        ),
         "latency_p99_ms_first": windows[0]["p99_ms"] if windows else None,
         "latency_p99_ms_last": windows[-1]["p99_ms"] if windows else None,
         "latency_p99_drift_ms_per_hour": _slope_per_hour(
@@ -137,6 +157,10 @@ async def _soak(args: argparse.Namespace, directory: Path) -> dict[str, object]:
         ),
         "crashes": crashes,
     }
+
+
+def _median(values: list[float]) -> float | None:
+    return round(float(np.median(values)), 2) if values else None
 
 
 def render(figures: Mapping[str, object]) -> str:
@@ -156,8 +180,15 @@ def render(figures: Mapping[str, object]) -> str:
             )
     lines.append(
         f"  RSS {f['rss_mb_first']} -> {f['rss_mb_last']} MB (max {f['rss_mb_max']}, "
-        f"drift {f['rss_drift_mb_per_hour']} MB/h); p99 {f['latency_p99_ms_first']} "
-        f"-> {f['latency_p99_ms_last']} ms (drift "
-        f"{f['latency_p99_drift_ms_per_hour']} ms/h)"
+        f"drift {f['rss_drift_mb_per_hour']} MB/h); step latency p99 "
+        f"{f['latency_p99_ms_first']} -> {f['latency_p99_ms_last']} ms, median "
+        f"{f['latency_p99_ms_median']}, max {f['latency_p99_ms_max']} (drift "
+        f"{f['latency_p99_drift_ms_per_hour']} ms/h); p50 median "
+        f"{f['latency_p50_ms_median']} ms (drift "
+        f"{f['latency_p50_drift_ms_per_hour']} ms/h); drifts are Theil-Sen slopes"
+    )
+    lines.append(
+        f"  samples accepted {f['samples_accepted']}, dropped "
+        f"{f['samples_dropped']}; latency steps unmatched {f['steps_unmatched']}"
     )
     return "\n".join(lines)

@@ -15,6 +15,7 @@ a packet spent queued before the daemon read it.
 
 from __future__ import annotations
 
+import asyncio
 import re
 import time
 from collections.abc import Awaitable, Callable
@@ -22,9 +23,20 @@ from dataclasses import dataclass, field
 
 from wristlinkd.core.signals import ImuSample
 from wristlinkd.scenario.pilot import ScriptedPilot
-from wristlinkd.scenario.rig import Rig, read_setpoints, to_teleoperation
+from wristlinkd.scenario.rig import (
+    Rig,
+    SentSetpoint,
+    read_setpoints,
+    to_teleoperation,
+)
 
-__all__ = ["LatencyRun", "histogram_quantile_s", "metrics_histogram", "step_latencies"]
+__all__ = [
+    "LatencyRun",
+    "histogram_quantile_s",
+    "metrics_histogram",
+    "read_setpoints_streaming",
+    "step_latencies",
+]
 
 #: A change in forward speed this small is noise, not a step reflected.
 _MOVED_M_S = 1e-4
@@ -100,7 +112,7 @@ async def step_latencies(
     last = high_rad if run.steps % 2 == 1 else low_rad
     await pilot.send(pilot.motion.untilt(roll_rad=last, ramp_s=0.5))
     await pilot.still(1.2)  # the flight log flushes once a second
-    setpoints = read_setpoints(rig.tlog_directory)
+    setpoints = await read_setpoints_streaming(rig, pilot)
     i = 0
     for at in marks:
         while i < len(setpoints) and setpoints[i].wall_s < at:
@@ -122,6 +134,23 @@ async def step_latencies(
         else:
             run.latencies_s.append(hit.wall_s - at)
     return run
+
+
+async def read_setpoints_streaming(
+    rig: Rig, pilot: ScriptedPilot
+) -> list[SentSetpoint]:
+    """Read the flight log in a thread while the pilot keeps streaming, still.
+
+    A long flight's log takes seconds to parse; a pilot that stopped sending
+    meanwhile would be a lost watch to the daemon (a hold, and a soak whose
+    gestures then start from the wrong state).
+    """
+    reading = asyncio.ensure_future(
+        asyncio.to_thread(read_setpoints, rig.tlog_directory)
+    )
+    while not reading.done():
+        await pilot.still(0.05)
+    return await reading
 
 
 _BUCKET = re.compile(r'^(\w+)_bucket\{le="([^"]+)"\} (\S+)$')
