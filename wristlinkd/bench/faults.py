@@ -677,7 +677,7 @@ def render(figures: Mapping[str, object]) -> str:
             detail = ", ".join(f"{k} {v}" for k, v in r.items() if k != "bug")
             out.append(f"  bug {r['bug']}: {detail}")
     out.append(f"\n  crashes {f['crashes']} [0]; {f['elapsed_s']} s")
-    return "\n".join(out)
+    return "\n".join(line.rstrip() for line in out)
 
 
 def _list(value: object) -> list[object]:
