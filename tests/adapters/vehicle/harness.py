@@ -219,7 +219,9 @@ async def open_rig(
     """
     peer: Peer
     defaults: dict[str, Any] = {
-        "heartbeat_timeout_s": 0.5,
+        # Ten of the peer's heartbeats: a loaded CI box can stall a process
+        # for half a second (five were once missed by the signed link).
+        "heartbeat_timeout_s": 1.0,
         "command_timeout_s": 0.4,
         "flip_min_height_m": 5.0,
     }
@@ -229,7 +231,6 @@ async def open_rig(
         peer = SimPeer(flavour.autopilot)
         # 1 Hz simulated heartbeats are 8 Hz here; the daemon's top rate keeps
         # the setpoints above PX4's 2 Hz (simulated).
-        defaults["heartbeat_timeout_s"] = 1.0
         stream_hz = 50.0
     else:
         peer = PeerProcess(
