@@ -20,14 +20,13 @@ import os
 from collections.abc import AsyncIterator, Iterator
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from tests.browser.cdp import Browser, chromium, launch
 from tests.support.daemon import DaemonProcess, daemon_config, start_daemon
 from tests.support.sim import start_sim
-from wristlinkd.core.forearm import GESTURE_LABELS, Person, generate_session
-from wristlinkd.core.methods import TrainingData, train_model
+from wristlinkd.core.forearm import Person
+from wristlinkd.scenario.motion import personal_model
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -49,32 +48,12 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             )
 
 
-def _personal_model(path: Path) -> Path:
-    """Train a model on three generated sessions of ``Person()`` (a few seconds)."""
-    rng = np.random.default_rng(11)
-    recordings = [
-        generate_session(
-            rng,
-            Person(),
-            [label] * 3,
-            idle_s=(0.8, 1.5),
-            meta={"subject": f"session-{k}", "name": f"{label}-{k}"},
-        )
-        for k in range(3)
-        for label in GESTURE_LABELS
-    ]
-    model = train_model(
-        "correlation", TrainingData(recordings), np.random.default_rng(2)
-    )
-    path.write_bytes(model.model)
-    return path
-
-
 @pytest.fixture(scope="session")
 def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[DaemonProcess]:
     """A simulator and a daemon for every browser test (loopback, free ports)."""
     folder = tmp_path_factory.mktemp("daemon")
-    model = _personal_model(folder / "pilot.wlm")
+    model = folder / "pilot.wlm"
+    model.write_bytes(personal_model(Person()))
     with start_sim("ardupilot", ready_delay_s=0.5, speedup=4) as sim:
         config = daemon_config(sim.client_url, "ardupilot", model)
         with start_daemon(folder, config) as daemon:

@@ -19,7 +19,13 @@ import pytest_asyncio
 
 from wristlinkd.scenario.bugs import Bugs, buggy_runner
 from wristlinkd.scenario.pilot import ScriptedPilot
-from wristlinkd.scenario.rig import Rig, RigSettings, read_setpoints, to_teleoperation
+from wristlinkd.scenario.rig import (
+    Rig,
+    RigSettings,
+    fly_with_a_bug,
+    read_setpoints,
+    to_teleoperation,
+)
 
 pytestmark = [pytest.mark.slow, pytest.mark.asyncio(loop_scope="module")]
 
@@ -40,25 +46,6 @@ async def pilot(rig: Rig) -> AsyncIterator[ScriptedPilot]:
     """The scripted pilot on the daemon's WebSocket."""
     async with rig.pilot() as p:
         yield p
-
-
-async def fly_with_a_bug(rig: Rig, pilot: ScriptedPilot, bug: str) -> float:
-    """Teleoperate tilted forward; turn ``bug`` on 1 s in, off 2 s later.
-
-    Returns:
-        The wall time the bug went live.
-    """
-    await to_teleoperation(pilot, rig.status)
-    await pilot.tilt(roll_rad=0.35, ramp_s=0.5, hold_s=0.5, back=False)
-    started = time.time()
-    setattr(Bugs, bug, True)
-    try:
-        await pilot.send(pilot.motion.hold(2.0, roll_rad=0.35))
-    finally:
-        setattr(Bugs, bug, False)
-    await pilot.send(pilot.motion.untilt(roll_rad=0.35, ramp_s=0.5))
-    await pilot.still(1.2)  # the flight log flushes once a second
-    return started
 
 
 def assert_safe_stream(rig: Rig, since: float) -> None:

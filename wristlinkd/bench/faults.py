@@ -47,6 +47,7 @@ from wristlinkd.scenario.rig import (
     RIG_TOKEN,
     Rig,
     RigSettings,
+    fly_with_a_bug,
     percentile,
     read_setpoints,
     to_teleoperation,
@@ -505,18 +506,9 @@ async def _bugs(directory: Path, args: argparse.Namespace) -> dict[str, object]:
     rows: list[dict[str, object]] = []
     async with Rig(directory, settings) as rig, rig.pilot() as pilot:
         for bug in ("law", "recogniser"):
-            await to_teleoperation(pilot, rig.status)
             errors = len(rig.d.error_lines)
             faults = (await rig.status())["counters"]["faults"]
-            await pilot.tilt(roll_rad=0.35, ramp_s=0.5, hold_s=0.5, back=False)
-            since = time.time()
-            setattr(Bugs, bug, True)
-            try:
-                await pilot.send(pilot.motion.hold(2.0, roll_rad=0.35))
-            finally:
-                setattr(Bugs, bug, False)
-            await pilot.send(pilot.motion.untilt(roll_rad=0.35, ramp_s=0.5))
-            await pilot.still(1.2)
+            since = await fly_with_a_bug(rig, pilot, bug)
             after = [s for s in read_setpoints(rig.tlog_directory) if s.wall_s > since]
             s = await rig.status()
             rows.append(

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from wristlinkd.core.forearm import Person
+from wristlinkd.scenario.latency import histogram_quantile_s, metrics_histogram
 from wristlinkd.scenario.motion import WatchMotion, personal_model
 from wristlinkd.scenario.pilot import ScriptedPilot
 from wristlinkd.scenario.processes import start_daemon, start_simulator
@@ -62,36 +63,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _quantile(buckets: list[tuple[float, float]], q: float) -> float:
-    """Return quantile q of a cumulative histogram [(le, count)], interpolated."""
-    total = buckets[-1][1]
-    if total <= 0:
-        return float("nan")
-    rank = q * total
-    prev_le, prev_count = 0.0, 0.0
-    for le, count in buckets:
-        if count >= rank:
-            if le == float("inf"):
-                return prev_le
-            span = count - prev_count
-            frac = 0.0 if span <= 0 else (rank - prev_count) / span
-            return prev_le + frac * (le - prev_le)
-        prev_le, prev_count = le, count
-    return prev_le
-
-
-def _histogram(text: str, name: str) -> list[tuple[float, float]]:
-    out = []
-    for le, count in re.findall(rf'^{name}_bucket{{le="([^"]+)"}} (\S+)$', text, re.M):
-        out.append((float(le), float(count)))
-    return out
-
-
-def _minus(
-    after: list[tuple[float, float]], before: list[tuple[float, float]]
-) -> list[tuple[float, float]]:
-    base = dict(before)
-    return [(le, c - base.get(le, 0.0)) for le, c in after]
+def _count(
+    scrapes: tuple[list[tuple[float, float]], list[tuple[float, float]]],
+) -> float:
+    """Return how many observations a histogram gained between two scrapes."""
+    before, after = scrapes
+    return (after[-1][1] if after else 0.0) - (before[-1][1] if before else 0.0)
 
 
 def _counter(text: str, name: str) -> float:
@@ -171,17 +148,15 @@ model = "{model}"
         samples = _counter(after, "wristlinkd_samples") - _counter(
             before, "wristlinkd_samples"
         )
-        sp = _minus(
-            _histogram(after, "wristlinkd_setpoint_latency_seconds"),
-            _histogram(before, "wristlinkd_setpoint_latency_seconds"),
-        )
-        hp = _minus(
-            _histogram(after, "wristlinkd_haptic_ack_latency_seconds"),
-            _histogram(before, "wristlinkd_haptic_ack_latency_seconds"),
-        )
+        sp_name = "wristlinkd_setpoint_latency_seconds"
+        hp_name = "wristlinkd_haptic_ack_latency_seconds"
+        sp = (metrics_histogram(before, sp_name), metrics_histogram(after, sp_name))
+        hp = (metrics_histogram(before, hp_name), metrics_histogram(after, hp_name))
         period_ms = 1000.0 / args.max_setpoint_rate
-        setpoint_p99 = 1000.0 * _quantile(sp, 0.99)
-        haptic_p99 = 1000.0 * _quantile(hp, 0.99)
+        setpoint_p99 = 1000.0 * histogram_quantile_s(*sp, 0.99)
+        haptic_p99 = 1000.0 * histogram_quantile_s(*hp, 0.99)
+        setpoint_p50 = 1000.0 * histogram_quantile_s(*sp, 0.5)
+        haptic_p50 = 1000.0 * histogram_quantile_s(*hp, 0.5)
         return {
             "watch_rate_hz": args.rate,
             "seconds": round(elapsed, 1),
@@ -190,10 +165,10 @@ model = "{model}"
                 _counter(after, "wristlinkd_setpoints")
                 - _counter(before, "wristlinkd_setpoints")
             ),
-            "setpoint_latency_p50_ms": round(1000.0 * _quantile(sp, 0.5), 2),
+            "setpoint_latency_p50_ms": round(setpoint_p50, 2),
             "setpoint_latency_p99_ms": round(setpoint_p99, 2),
-            "haptic_acks": int(hp[-1][1]) if hp else 0,
-            "haptic_latency_p50_ms": round(1000.0 * _quantile(hp, 0.5), 2),
+            "haptic_acks": int(_count(hp)),
+            "haptic_latency_p50_ms": round(haptic_p50, 2),
             "haptic_latency_p99_ms": round(haptic_p99, 2),
             # CPU above the daemon's watch-less background, per watch sample.
             "cpu_us_per_sample": round(

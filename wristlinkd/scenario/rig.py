@@ -50,12 +50,12 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from wristlinkd.config import parse_config
-from wristlinkd.core.forearm import GESTURE_LABELS, Person, generate_session
-from wristlinkd.core.methods import TrainingData, train_model
+from wristlinkd.core.forearm import Person
 from wristlinkd.core.recogniser import Recogniser
 from wristlinkd.core.runner import Runner, RunnerSettings
 from wristlinkd.daemon.root import Bound, DaemonOptions, run_daemon
-from wristlinkd.scenario.motion import WatchMotion
+from wristlinkd.scenario.bugs import Bugs
+from wristlinkd.scenario.motion import WatchMotion, personal_model
 from wristlinkd.scenario.pilot import PilotError, ScriptedPilot
 from wristlinkd.scenario.processes import SimulatorProcess, start_simulator
 
@@ -67,9 +67,9 @@ __all__ = [
     "RigError",
     "RigSettings",
     "SentSetpoint",
+    "fly_with_a_bug",
     "free_port",
     "percentile",
-    "personal_model",
     "read_setpoints",
     "render_toml",
     "to_hovering",
@@ -98,25 +98,6 @@ def free_port(kind: int = socket.SOCK_STREAM, host: str = "127.0.0.1") -> int:
         s.bind((host, 0))
         port: int = s.getsockname()[1]
         return port
-
-
-def personal_model(person: Person, seed: int = 1) -> bytes:
-    """Return correlation templates trained on ``person``'s generated gestures.
-
-    The rig flies with a personal model, as the README tells users to: it
-    tests the daemon, not how a model transfers to someone new.
-    """
-    rng = np.random.default_rng(seed)
-    recordings = [
-        generate_session(rng, person, list(GESTURE_LABELS) * 3) for _ in range(4)
-    ]
-    model = train_model(
-        "correlation",
-        TrainingData(recordings),
-        np.random.default_rng(seed + 1),
-        {"n": 70, "theta": 0.7},
-    )
-    return model.model
 
 
 def _toml_value(value: object) -> str:
@@ -825,6 +806,26 @@ async def to_hovering(
         except PilotError as e:
             why = str(e)
     raise PilotError(f"not hovering after {timeout_s:g} s: {why}")
+
+
+async def fly_with_a_bug(rig: Rig, pilot: ScriptedPilot, bug: str) -> float:
+    """Teleoperate tilted forward; turn ``Bugs.<bug>`` on for 2 s, then level off.
+
+    Returns:
+        The wall time the bug went live (flight-log rows after it are the
+        ones the bug could have touched).
+    """
+    await to_teleoperation(pilot, rig.status)
+    await pilot.tilt(roll_rad=0.35, ramp_s=0.5, hold_s=0.5, back=False)
+    started = time.time()
+    setattr(Bugs, bug, True)
+    try:
+        await pilot.send(pilot.motion.hold(2.0, roll_rad=0.35))
+    finally:
+        setattr(Bugs, bug, False)
+    await pilot.send(pilot.motion.untilt(roll_rad=0.35, ramp_s=0.5))
+    await pilot.still(1.2)  # the flight log flushes once a second
+    return started
 
 
 def percentile(values: list[float], q: float) -> float:
