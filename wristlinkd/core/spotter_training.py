@@ -37,7 +37,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -650,19 +650,10 @@ def adapt_spotter(
         "copies": copies,
         "final_loss": round(loss, 6),
     }
-    adapted = SpotterModel(
-        labels=m.labels,
-        rate_hz=m.rate_hz,
-        bins=m.bins,
-        bin_samples=m.bin_samples,
+    adapted = replace(
+        m,
         weights=(*m.weights[:first], *ws),
         biases=(*m.biases[:first], *bs),
-        threshold=m.threshold,
-        refractory_s=m.refractory_s,
-        consecutive=m.consecutive,
-        posture_max=m.posture_max,
-        forearm_axis=m.forearm_axis,
-        max_gap_ms=m.max_gap_ms,
         training=training,
     )
     report = (

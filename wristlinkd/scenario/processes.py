@@ -20,6 +20,25 @@ _READY = re.compile(r"wristlinkd sim ready: .*?mavlink=(\S+)")
 _CLIENT = {"tcpin": "tcpout", "udpin": "udpout", "udpout": "udpin", "tcpout": "tcpin"}
 
 
+async def _terminate(
+    process: asyncio.subprocess.Process,
+    reader: asyncio.Task[None] | None,
+    timeout_s: float,
+) -> None:
+    """SIGTERM, wait ``timeout_s``, SIGKILL on overrun; reap; stop ``reader``."""
+    if process.returncode is None:
+        process.send_signal(signal.SIGTERM)
+        try:
+            await asyncio.wait_for(process.wait(), timeout_s)
+        except TimeoutError:
+            process.kill()
+            await process.wait()
+    if reader is not None:
+        reader.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await reader
+
+
 @dataclass
 class SimulatorProcess:
     """A running ``wristlinkd sim``.
@@ -45,17 +64,7 @@ class SimulatorProcess:
 
     async def stop(self, timeout_s: float = 10.0) -> int:
         """SIGTERM, wait, SIGKILL on overrun; always reaps the child."""
-        if self.process.returncode is None:
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                await asyncio.wait_for(self.process.wait(), timeout_s)
-            except TimeoutError:
-                self.process.kill()
-                await self.process.wait()
-        if self._reader is not None:
-            self._reader.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._reader
+        await _terminate(self.process, self._reader, timeout_s)
         return int(self.process.returncode or 0)
 
 
@@ -165,17 +174,7 @@ class DaemonProcess:
 
     async def stop(self, timeout_s: float = 15.0) -> int:
         """SIGTERM, wait, SIGKILL on overrun; always reaps the child."""
-        if self.process.returncode is None:
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                await asyncio.wait_for(self.process.wait(), timeout_s)
-            except TimeoutError:
-                self.process.kill()
-                await self.process.wait()
-        if self._reader is not None:
-            self._reader.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._reader
+        await _terminate(self.process, self._reader, timeout_s)
         self.sock.close()
         return int(self.process.returncode or 0)
 
