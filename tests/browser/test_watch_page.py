@@ -64,7 +64,12 @@ async def open_watch(
 
 
 def _fresh(daemon: DaemonProcess, page_id: str) -> dict[str, Any]:
-    """Wait until /status shows a sample from this page's watch."""
+    """Wait until /status shows a sample from this page's watch, with its pose.
+
+    The page sends devicemotion samples from the first event on and adds the
+    quaternion once the orientation source has produced its first reading, so
+    the first samples may rightly have none.
+    """
     ids = {page_id}
 
     def from_page(s: dict[str, Any]) -> bool:
@@ -74,7 +79,11 @@ def _fresh(daemon: DaemonProcess, page_id: str) -> dict[str, Any]:
         # The sample must be this page's too: the last one may still be from
         # the watch that was the pilot before it.
         return bool(
-            sample and watch and watch["watch_id"] in ids and sample["peer"] == pilot
+            sample
+            and watch
+            and watch["watch_id"] in ids
+            and sample["peer"] == pilot
+            and sample["quat_wxyz"] is not None
         )
 
     return daemon.wait_status(from_page)
