@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -385,6 +386,55 @@ TINY_SPOTTER = ("--option", "epochs=1", "--option", "copies=0",
 SMALL = ("--generated", "2", "--generated-motion-s", "8", "--generated-reps", "2")
 
 
+def _check_sweep(fig: dict[str, Any], thresholds: list[float], own: float) -> None:
+    """The sweep is sorted; at the model's own threshold it is the evaluation."""
+    sweep = fig["threshold_sweep"]
+    assert [row["threshold"] for row in sweep] == thresholds
+    at_own = next(row for row in sweep if row["threshold"] == own)
+    assert at_own["accuracy"] == fig["accuracy"]
+    assert at_own["false_negative_rate"] == fig["false_negative_rate"]
+    fp = fig["false_positives_per_min"]
+    assert at_own["false_positives_per_min"] == {k: round(v, 3) for k, v in fp.items()}
+    # A higher threshold never detects more: misses only grow.
+    missed = [row["false_negative_rate"] for row in sweep]
+    assert missed == sorted(missed)
+    assert missed[0] < missed[-1]
+
+
+def test_evaluate_sweeps_thresholds_of_a_model_file(
+    paper_model: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--thresholds on one model: the trade-off table, and usage errors."""
+    theta = json.loads(paper_model.read_text())["theta"]
+    code, text, _ = _run(
+        capsys, "evaluate", "--templates", str(paper_model), *SMALL,
+        "--thresholds", f"0.2,{theta},0.95", "--json",
+    )  # fmt: skip
+    assert code == 0
+    _check_sweep(json.loads(text), sorted([0.2, theta, 0.95]), own=theta)
+    code, text, _ = _run(
+        capsys, "evaluate", "--templates", str(paper_model), *SMALL,
+        "--thresholds", "0.5,0.9",
+    )  # fmt: skip
+    assert code == 0
+    assert "threshold  accuracy  missed  false positives / min" in text
+    code, _, err = _run(capsys, "evaluate", *SMALL, "--plot-thresholds", "x.png")
+    assert code == ExitCode.USAGE
+    assert "--plot-thresholds needs --thresholds" in err
+    code, _, err = _run(
+        capsys, "evaluate", "--templates", str(paper_model), *SMALL,
+        "--thresholds", "0.5,nan",
+    )  # fmt: skip
+    assert code == ExitCode.DATAERR
+    assert "finite" in err
+    code, _, err = _run(
+        capsys, "evaluate", "--templates", str(paper_model), *SMALL,
+        "--thresholds", "1.5",
+    )  # fmt: skip
+    assert code == ExitCode.DATAERR
+    assert "threshold 1.5" in err
+
+
 def test_spotter_trains_evaluates_cross_validates_and_benches(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -405,15 +455,19 @@ def test_spotter_trains_evaluates_cross_validates_and_benches(
     assert fig["method"] == "spotter"
     assert fig["gestures"] == 24
     assert set(fig["false_positives_per_min"]) == {"generated-motion"}
+    plot = tmp_path / "sweep.png"
     code, text, _ = _run(
         capsys, "evaluate", "--method", "spotter", "--cv-subjects", "2", *SMALL,
-        *TINY_SPOTTER, "--adapt-reps", "1", "--json",
+        *TINY_SPOTTER, "--adapt-reps", "1", "--thresholds", "0.99,0.7,0.3",
+        "--plot-thresholds", str(plot), "--json",
     )  # fmt: skip
     assert code == 0
     fig = json.loads(text)
     assert len(fig["folds"]) == 2
-    assert fig["folds"][0]["model"] == {"threshold": 0.99, "rate_hz": 50.0}
+    assert fig["folds"][0]["model"] == {"threshold": 0.7, "rate_hz": 50.0}
     assert fig["personalisation"][0]["people"] == 2
+    _check_sweep(fig, [0.3, 0.7, 0.99], own=0.7)
+    assert plot.read_bytes().startswith(b"\x89PNG")
     argv = ["bench", "matcher", "--method", "spotter", "--model", str(out),
             "--samples", "2000", "--json"]  # fmt: skip
     code, text, _ = _run(capsys, *argv)

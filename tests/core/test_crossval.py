@@ -6,15 +6,26 @@ import numpy as np
 import pytest
 
 from tests.core import gesture_data
-from wristlinkd.core.crossval import cross_validate, fold_of, personalise
+from wristlinkd.core.crossval import (
+    CrossValidation,
+    cross_validate,
+    fold_of,
+    fold_tests,
+    personalise,
+    sweep_thresholds,
+)
 from wristlinkd.core.errors import DatasetError
 from wristlinkd.core.methods import TrainingData, train_model
 from wristlinkd.core.recording import Recording
+from wristlinkd.core.scoring import evaluate_results
+
+PaperCV = tuple[list[Recording], list[Recording], CrossValidation]
 
 
-def test_every_recording_is_evaluated_once_by_a_model_that_never_saw_it() -> None:
-    """3 subjects, 3 folds: every gesture and negative recording scored once."""
-    g, n = gesture_data.gestures(), gesture_data.negatives()
+@pytest.fixture(scope="module")
+def paper_cv() -> PaperCV:
+    """The paper method cross-validated on 3 generated subjects, 3 folds."""
+    g, n = list(gesture_data.gestures()), list(gesture_data.negatives())
     seen: list[int] = []
     cv = cross_validate(
         "paper",
@@ -24,15 +35,56 @@ def test_every_recording_is_evaluated_once_by_a_model_that_never_saw_it() -> Non
         np.random.default_rng(0),
         progress=lambda d, t, w: seen.append(d),
     )
+    assert seen[-1] == len(g) + len(n)
+    return g, n, cv
+
+
+def test_every_recording_is_evaluated_once_by_a_model_that_never_saw_it(
+    paper_cv: PaperCV,
+) -> None:
+    """3 subjects, 3 folds: every gesture and negative recording scored once."""
+    g, n, cv = paper_cv
     assert cv.evaluation.gestures == len(g)
     assert len(cv.results) == len(g) + len(n)
-    assert seen[-1] == len(g) + len(n)
     assert [s for _, s in cv.folds] == [("gen-0",), ("gen-1",), ("gen-2",)]
     assert cv.model_for("gen-1") == cv.models[1] != cv.models[0]
     with pytest.raises(KeyError):
         cv.model_for("nobody")
     minutes = sum(float(r.t_ms[-1] - r.t_ms[0]) for r in n) / 60000.0
     assert cv.evaluation.fp_minutes["generated-motion"] == pytest.approx(minutes)
+
+
+def test_a_sweep_rescores_the_fold_models_and_matches_at_their_threshold(
+    paper_cv: PaperCV,
+) -> None:
+    """Retuned fold models over held-out recordings; at theta 0.75 = the CV's."""
+    g, n, cv = paper_cv
+    tests = fold_tests(g, n, 3)
+    assert sorted(id(r) for t in tests for r in t) == sorted(id(r) for r in [*g, *n])
+    assert [r.meta["subject"] for r in tests[1] if r.events] == ["gen-1"] * 18
+    # cv.results are in fold order, each fold's tests in fold_tests' order;
+    # a few gestures and the first negative of each fold keep this quick.
+    starts = np.cumsum([0, *(len(t) for t in tests)])
+    picks = [[*range(6), len(t) - 1] for t in tests]
+    some = [[t[i] for i in p] for t, p in zip(tests, picks, strict=True)]
+    expected = evaluate_results(
+        [cv.results[starts[f] + i] for f, p in enumerate(picks) for i in p]
+    )
+    seen: list[tuple[int, int]] = []
+    sweep = sweep_thresholds(
+        "paper",
+        list(zip(cv.models, some, strict=True)),
+        [0.75, 0.99],
+        progress=lambda d, t, w: seen.append((d, t)),
+    )
+    assert [theta for theta, _ in sweep] == [0.75, 0.99]
+    at, hi = dict(sweep)[0.75], dict(sweep)[0.99]
+    assert at.gestures == 18
+    assert at.accuracy == expected.accuracy
+    assert at.false_positives_per_min() == expected.false_positives_per_min()
+    assert at.confusion.tolist() == expected.confusion.tolist()
+    assert seen[-1] == (2 * 3 * 7,) * 2
+    assert hi.false_negative_rate > at.false_negative_rate
 
 
 def test_too_few_subjects_for_the_folds() -> None:

@@ -177,6 +177,37 @@ def test_a_method_without_adaptation(monkeypatch: pytest.MonkeyPatch) -> None:
         adapt_model("fixed", b"{}", TrainingData(()))
 
 
+def test_with_threshold_changes_only_the_threshold(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Templates get a new theta, a spotter a new threshold; all else stays."""
+    from wristlinkd.core.spotter import SpotterModel
+
+    g = gesture_data.gestures()
+    paper = train_model("paper", TrainingData(g), np.random.default_rng(0)).model
+    tuned = TemplateSet.from_bytes(methods.with_threshold("default", paper, 0.6))
+    assert tuned.theta == 0.6
+    assert tuned.with_settings(theta=0.75).to_bytes() == paper
+    spot = train_model(
+        "spotter", _spotter_data(), np.random.default_rng(0), TINY_SPOTTER
+    ).model
+    again = SpotterModel.from_bytes(methods.with_threshold("spotter", spot, 0.4))
+    assert again.threshold == 0.4
+    assert json.loads(again.to_bytes())["members"] == json.loads(spot)["members"]
+    with pytest.raises(ModelError, match=r"threshold 1\.5"):
+        methods.with_threshold("spotter", spot, 1.5)
+    with pytest.raises(ModelError, match="threshold -2"):
+        methods.with_threshold("paper", paper, -2.0)
+    with pytest.raises(ModelError, match="made by method 'paper'"):
+        methods.with_threshold("spotter", paper, 0.5)
+    monkeypatch.setattr(methods, "_METHODS", dict(methods._METHODS))
+    base = resolve("paper")
+    methods.register(Method("fixed", "test", base.train, base.load))
+    fixed = TemplateSet.from_bytes(paper).with_settings(method="fixed").to_bytes()
+    with pytest.raises(ModelError, match="no decision threshold"):
+        methods.with_threshold("fixed", fixed, 0.5)
+
+
 def test_subject_folds_are_deterministic_and_numeric() -> None:
     """Sorted ids (numerically) dealt round-robin; too few subjects: by item."""
     # 1, 2, 3, 10 -> folds 0, 1, 0, 1
@@ -231,7 +262,8 @@ def test_spotter_trains_loads_and_adapts_through_the_registry() -> None:
     trained = train_model("spotter", data, np.random.default_rng(0), TINY_SPOTTER)
     doc = json.loads(trained.model)
     assert doc["method"] == "spotter"
-    assert doc["threshold"] == methods.SPOTTER_THRESHOLD == 0.99
+    assert doc["threshold"] == methods.SPOTTER_THRESHOLD == 0.7
+    assert len(doc["members"]) == 3  # the ensemble by default
     # the source "...-negative" is a hard negative (trained like a gesture file)
     assert doc["training"]["gesture_recordings"] == 3
     assert doc["training"]["negative_recordings"] == 1
@@ -241,7 +273,7 @@ def test_spotter_trains_loads_and_adapts_through_the_registry() -> None:
     rec = load_recogniser("spotter", trained.model)
     assert isinstance(rec, Spotter)
     assert rec.labels == ("down", "left", "right", "up")
-    assert rec.threshold == 0.99
+    assert rec.threshold == 0.7
     assert set(rec.scores()) == set(rec.labels)
     for f in frames(session(np.random.default_rng(3), ["up"])):
         rec.push(f)
@@ -260,7 +292,8 @@ def test_spotter_options_are_checked() -> None:
     assert settings.threshold == 0.9
     assert settings.negative_weight == 2.0
     # adaptation's options pass through training unused
-    assert methods.spotter_settings({"seed": 3.0}).threshold == 0.99
+    assert methods.spotter_settings({"seed": 3.0}).threshold == 0.7
+    assert methods.spotter_settings({"members": 2.0}).members == 2
     with pytest.raises(UsageError, match="finite"):
         methods.spotter_settings({"epochs": math.inf})
     with pytest.raises(UsageError):

@@ -8,7 +8,9 @@ import json
 import math
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -20,10 +22,13 @@ from wristlinkd.core.recogniser import Recogniser
 from wristlinkd.core.signals import Euler, SignalFrame
 from wristlinkd.core.spotter import (
     SIGNALS,
+    Network,
     Spotter,
     SpotterModel,
     batch_probabilities,
     decide,
+    member_probabilities,
+    resampled_signals,
     tilt_signals,
     window_features,
 )
@@ -49,20 +54,24 @@ def _random_model(
     refractory_s: float = 1.0,
     posture_max: float = 0.85,
     max_gap_ms: float = 500.0,
+    members: int = 2,
 ) -> SpotterModel:
     labels = ("a", "b", "c")
     sizes = [bins * F, *hidden, len(labels) + 1]
-    ws = tuple(
-        rng.normal(0, 1 / math.sqrt(a), (a, b)) for a, b in itertools.pairwise(sizes)
-    )
-    bs = tuple(rng.normal(0, 0.1, b) for b in sizes[1:])
+
+    def network() -> Network:
+        ws = tuple(
+            rng.normal(0, 1 / math.sqrt(a), (a, b))
+            for a, b in itertools.pairwise(sizes)
+        )
+        return Network(ws, tuple(rng.normal(0, 0.1, b) for b in sizes[1:]))
+
     return SpotterModel(
         labels=labels,
         rate_hz=50.0,
         bins=bins,
         bin_samples=bin_samples,
-        weights=ws,
-        biases=bs,
+        members=tuple(network() for _ in range(members)),
         threshold=threshold,
         consecutive=consecutive,
         refractory_s=refractory_s,
@@ -88,13 +97,16 @@ def _frame(t: float, acc: np.ndarray, lin: np.ndarray, gyro: np.ndarray) -> Sign
     bin_samples=st.integers(1, 4),
     n=st.integers(1, 160),
     width=st.integers(1, 12),
+    members=st.integers(1, 3),
 )
 def test_incremental_equals_batch_recomputation(
-    seed: int, bins: int, bin_samples: int, n: int, width: int
+    seed: int, bins: int, bin_samples: int, n: int, width: int, members: int
 ) -> None:
     """Every evaluation of the stream equals the batch recomputation."""
     rng = np.random.default_rng(seed)
-    model = _random_model(rng, bins, bin_samples, (width,), max_gap_ms=300.0)
+    model = _random_model(
+        rng, bins, bin_samples, (width,), max_gap_ms=300.0, members=members
+    )
     # Steps below the 20 ms model period (one evaluation per push at most),
     # with repeats, steps back and gaps that restart the stream.
     dt = rng.choice(
@@ -294,6 +306,32 @@ def test_decide_threshold_posture_consecutive_and_refractory() -> None:
     assert [s for _, _, s in found] == pytest.approx([0.9, 0.9])
 
 
+def test_the_same_label_re_arms_only_after_it_stops_winning() -> None:
+    """One long motion is one detection; a pause, a dip or another label re-arms."""
+    rng = np.random.default_rng(2)
+    m = _random_model(rng, 1, 1, (2,), threshold=0.6, refractory_s=0.5)
+    t = np.arange(16, dtype=np.float64) * 100.0  # 0 ... 1500 ms
+
+    def detections(**at: tuple[int, float]) -> list[tuple[float, int]]:
+        """Label 0 wins at 0.9 every 100 ms, except ``at[ms] = (label, p)``."""
+        p = np.zeros((16, 4))
+        p[:, 0] = 0.9
+        for when, (k, v) in at.items():
+            i = int(when[1:]) // 100
+            p[i] = 0.0
+            p[i, k] = v
+        p[:, 3] += 1 - p.sum(axis=1)
+        return [(tt, k) for tt, k, _ in decide(m, t, p, np.zeros(16))]
+
+    # Without the latch: 0, 600 and 1200 ms (the refractory window is 0.5 s).
+    assert detections() == [(0.0, 0)]
+    assert detections(t900=(3, 0.9)) == [(0.0, 0), (1000.0, 0)]  # null wins
+    assert detections(t700=(0, 0.5)) == [(0.0, 0), (800.0, 0)]  # below theta
+    # Another label wins (after the refractory): detected, and label 0 is
+    # free again once 900's refractory window is over.
+    assert detections(t900=(1, 0.9)) == [(0.0, 0), (900.0, 1), (1500.0, 0)]
+
+
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 2**31))
 def test_tilt_signals_vertical_parts_ignore_how_the_watch_is_worn(seed: int) -> None:
@@ -343,35 +381,79 @@ def test_model_round_trip(trained: SpotterModel) -> None:
     assert back.to_bytes() == data
     assert back.labels == trained.labels
     assert back.window_s == pytest.approx(1.6)
-    for a, b in zip(back.weights, trained.weights, strict=True):
-        np.testing.assert_array_equal(a, b)
+    assert len(back.members) == len(trained.members) == 3
+    for m, n in zip(back.members, trained.members, strict=True):
+        for a, b in zip(m.weights + m.biases, n.weights + n.biases, strict=True):
+            np.testing.assert_array_equal(a, b)
     doc = json.loads(data)
     assert (doc["format"], doc["version"], doc["method"]) == (
-        "wristlinkd-model", 1, "spotter",
+        "wristlinkd-model", 2, "spotter",
     )  # fmt: skip
     assert doc["training"]["gesture_recordings"] == 16
 
 
-def _doc(model: SpotterModel) -> dict[str, object]:
-    out: dict[str, object] = json.loads(model.to_bytes())
+def _doc(model: SpotterModel) -> dict[str, Any]:
+    out: dict[str, Any] = json.loads(model.to_bytes())
     return out
+
+
+def _layer0(d: dict[str, Any]) -> dict[str, Any]:
+    layer: dict[str, Any] = d["members"][0]["layers"][0]
+    return layer
+
+
+def test_version_1_files_load_as_an_ensemble_of_one() -> None:
+    """A version 1 file (one network, ``layers`` at the top) still loads."""
+    rng = np.random.default_rng(3)
+    model = _random_model(rng, 2, 2, (4,), members=1)
+    d = _doc(model)
+    d["version"] = 1
+    d["layers"] = d.pop("members")[0]["layers"]
+    back = SpotterModel.from_bytes(json.dumps(d).encode())
+    assert back.to_bytes() == model.to_bytes()
+    d["layers"] = []
+    with pytest.raises(ModelError, match="'layers'"):
+        SpotterModel.from_bytes(json.dumps(d).encode())
+
+
+def test_the_ensemble_averages_its_members_probabilities() -> None:
+    """The window's probabilities are the mean of the members' softmax."""
+    rng = np.random.default_rng(4)
+    model = _random_model(rng, 3, 2, (5, 4), members=3)
+    n = 300
+    t = 20.0 * np.arange(n, dtype=np.float64)
+    acc = rng.normal(0, 3, (n, 3)) + np.array([0.0, 0.0, 9.8])
+    lin, gyro = rng.normal(0, 1, (n, 3)), rng.normal(0, 2, (n, 3))
+    (_, ch), *_ = resampled_signals(model, t, acc, lin, gyro)
+    _, x = window_features(ch, model.bins, model.bin_samples)
+    (_, probs, _), *_ = batch_probabilities(model, t, acc, lin, gyro)
+    each = [member_probabilities(n, x) for n in model.members]
+    np.testing.assert_allclose(probs, np.mean(each, axis=0), rtol=1e-12)
+    assert not np.allclose(each[0], each[1])
+    alone = replace(model, members=model.members[:1])
+    (_, first, _), *_ = batch_probabilities(alone, t, acc, lin, gyro)
+    np.testing.assert_allclose(first, each[0], rtol=1e-12)
 
 
 @pytest.mark.parametrize(
     ("edit", "message"),
     [
         (lambda d: d.update(format="x"), "not a spotter model"),
-        (lambda d: d.update(version=2), "version"),
+        (lambda d: d.update(version=3), "version"),
+        (lambda d: d.update(version=True), "version"),
         (lambda d: d.update(labels="up"), "labels"),
         (lambda d: d.update(labels=["a", "a", "c"]), "distinct"),
         (lambda d: d.update(signals=["gx"]), "signals"),
-        (lambda d: d.update(layers=[]), "layers"),
-        (lambda d: d.update(layers=[3]), "not an object"),
-        (lambda d: d["layers"][0].update(bias=3), "not an array"),
-        (lambda d: d["layers"][0]["bias"].update(dtype="<f8"), "dtype"),
-        (lambda d: d["layers"][0]["bias"].update(data="@@"), "base64"),
-        (lambda d: d["layers"][0]["bias"].update(shape=[7]), "do not fill"),
-        (lambda d: d["layers"][0]["bias"].update(shape=[1, 4]), "mismatch"),
+        (lambda d: d.update(members=[]), "'members'"),
+        (lambda d: d.update(members=[3]), "'member 0 layers'"),
+        (lambda d: d["members"][1].update(layers=[]), "'member 1 layers'"),
+        (lambda d: d["members"][0].update(layers=[3]), "member 0 layer 0 is not"),
+        (lambda d: _layer0(d).update(bias=3), "not an array"),
+        (lambda d: _layer0(d)["bias"].update(dtype="<f8"), "dtype"),
+        (lambda d: _layer0(d)["bias"].update(data="@@"), "base64"),
+        (lambda d: _layer0(d)["bias"].update(shape=[7]), "do not fill"),
+        (lambda d: _layer0(d)["bias"].update(shape=[1, 4]), "member 0 layer 0"),
+        (lambda d: d["members"][1]["layers"].pop(0), "member 1 layer 0"),
         (lambda d: d.update(training=[]), "training"),
         (lambda d: d.update(threshold="high"), "must be a number"),
         (lambda d: d.update(threshold=1.5), "outside"),
@@ -399,7 +481,7 @@ def test_unreadable_model_bytes_are_model_errors() -> None:
         SpotterModel.from_bytes(b" " * (16 * 1024 * 1024 + 1))
     d = _doc(_random_model(rng, 2, 2, (4,)))
     nan = np.full(4, np.nan, dtype="<f4").tobytes()
-    d["layers"][0]["bias"]["data"] = base64.b64encode(nan).decode()  # type: ignore[index]
+    _layer0(d)["bias"]["data"] = base64.b64encode(nan).decode()
     with pytest.raises(ModelError, match="finite"):
         SpotterModel.from_bytes(json.dumps(d).encode())
 
@@ -413,7 +495,9 @@ def test_unreadable_model_bytes_are_model_errors() -> None:
         {"bins": 0},
         {"consecutive": 0},
         {"forearm_axis": 3},
-        {"weights": ()},
+        {"members": ()},
+        {"members": (Network((np.zeros((18, 5)),), (np.zeros(5),)),)},
+        {"members": (Network((), ()),)},
     ],
 )
 def test_inconsistent_models_are_usage_errors(kw: dict[str, object]) -> None:
@@ -422,8 +506,8 @@ def test_inconsistent_models_are_usage_errors(kw: dict[str, object]) -> None:
     good = _random_model(rng, 2, 2, (4,))
     fields = {
         "labels": good.labels, "rate_hz": good.rate_hz, "bins": good.bins,
-        "bin_samples": good.bin_samples, "weights": good.weights,
-        "biases": good.biases, "threshold": good.threshold,
+        "bin_samples": good.bin_samples, "members": good.members,
+        "threshold": good.threshold,
     }  # fmt: skip
     fields.update(kw)
     with pytest.raises(UsageError):

@@ -35,6 +35,7 @@ TINY = SpotterSettings(hidden=(8,), epochs=2, copies=1, negative_copies=1)
         {"copies": -1},
         {"negative_copies": -1},
         {"hidden": (0,)},
+        {"members": 0},
         {"flip_probability": 1.5},
         {"threshold": 0.0},
         {"warp_min": 1.3, "warp_max": 1.2},
@@ -171,12 +172,16 @@ def test_adapting_fine_tunes_the_later_layers_towards_one_person() -> None:
     )  # fmt: skip
     b = adapt_spotter(base.model, [other], np.random.default_rng(1), epochs=2, copies=1)
     assert a.model == b.model
-    assert told == ["epoch 1: loss " + told[0].split()[-1], told[1]]
+    assert len(told) == 6  # 3 members x 2 epochs
+    assert told[0] == "member 1/3 epoch 1: loss " + told[0].split()[-1]
+    assert told[5].startswith("member 3/3 epoch 2: loss ")
     m0, m1 = SpotterModel.from_bytes(base.model), SpotterModel.from_bytes(a.model)
     assert m1.labels == m0.labels
     assert m1.threshold == m0.threshold
-    np.testing.assert_array_equal(m1.weights[0], m0.weights[0])
-    assert not np.array_equal(m1.weights[-1], m0.weights[-1])
+    assert len(m1.members) == len(m0.members) == 3
+    for n0, n1 in zip(m0.members, m1.members, strict=True):
+        np.testing.assert_array_equal(n1.weights[0], n0.weights[0])
+        assert not np.array_equal(n1.weights[-1], n0.weights[-1])
     adapted = json.loads(a.model)["training"]["adapted"]
     assert adapted["events_unknown_label"] == 1
     assert adapted["windows_per_class"]["up"] > 0
@@ -193,8 +198,9 @@ def test_adapting_a_single_layer_network_tunes_that_layer() -> None:
     )  # fmt: skip
     out = adapt_spotter(base.model, [session(rng, ["down"])], rng, epochs=1, copies=0)
     m0, m1 = SpotterModel.from_bytes(base.model), SpotterModel.from_bytes(out.model)
-    assert len(m1.weights) == 1
-    assert not np.array_equal(m1.weights[0], m0.weights[0])
+    for n0, n1 in zip(m0.members, m1.members, strict=True):
+        assert len(n1.weights) == 1
+        assert not np.array_equal(n1.weights[0], n0.weights[0])
 
 
 def test_adapting_needs_gesture_windows_and_a_spotter_base() -> None:

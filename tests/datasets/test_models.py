@@ -119,9 +119,11 @@ def test_the_spotter_starter_runs_in_the_daemons_session_at_100_hz() -> None:
         d = runner.last_detection
         if d is not None and (not seen or seen[-1] is not d):
             seen.append(d)
+
     assert [d.label for d in seen] == labels
     status = runner.status()
-    assert status.threshold == 0.99
+    # The starter's own threshold (chosen on other generated people).
+    assert status.threshold == spotter.threshold == 0.97
     assert set(status.scores) == set(spotter.labels)
     assert all(0.0 <= v <= 1.0 for v in status.scores.values())
     assert spotter.evaluations > 0

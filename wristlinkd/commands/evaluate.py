@@ -18,6 +18,8 @@ from wristlinkd.core.errors import DatasetError, ExitCode, ModelError
 
 if TYPE_CHECKING:
     from wristlinkd.core.methods import Progress
+    from wristlinkd.core.recording import Recording
+    from wristlinkd.core.scoring import Evaluation
 
 HELP = "stream recordings through the online recogniser and score it"
 DESCRIPTION = """\
@@ -35,13 +37,18 @@ than default must match it).
 dtw-baseline runs 1-NN DTW (dtw-python) on pre-cut epochs with the same
 folds. --adapt-reps R measures personalisation: each person's first R
 repetitions of each gesture adapt the base model, the rest are scored with
-both.
+both. --thresholds T,T... streams the same held-out recordings again with
+only the decision threshold changed (the same fold models; no retraining)
+and reports accuracy and false positives per minute at each: the trade-off
+to choose a threshold from (--plot-thresholds draws it).
 
 examples:
   wristlinkd evaluate --templates me.json my-test.csv
   wristlinkd evaluate --method paper --cv-subjects 5 \\
       --dataset grwd grwd_gestures.npz --dataset geotec sw_har_watch.npz --json
   wristlinkd evaluate --method dtw-baseline --cv-subjects 5 --dataset grwd grwd.npz
+  wristlinkd evaluate --model me.json --thresholds 0.5,0.6,0.7,0.8,0.9 \
+      my-test.csv my-walk.csv --plot-thresholds tradeoff.png
 """
 
 DTW = "dtw-baseline"
@@ -80,6 +87,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--json", action="store_true", help="print the figures as one JSON object"
     )
     parser.add_argument("--plot", metavar="PNG", help="draw the confusion matrix")
+    parser.add_argument(
+        "--thresholds",
+        default="",
+        metavar="T[,T...]",
+        help="also score these decision thresholds (spotter: probability; "
+        "paper, correlation: theta)",
+    )
+    parser.add_argument(
+        "--plot-thresholds",
+        metavar="PNG",
+        help="draw accuracy and false positives against --thresholds",
+    )
 
 
 _PlotArgs = tuple[list[list[int]], Sequence[str], Sequence[str], str]
@@ -145,6 +164,81 @@ def _reps(text: str) -> list[int]:
     return out
 
 
+def _thresholds(text: str) -> list[float]:
+    import math
+
+    out = []
+    for part in text.split(","):
+        if part.strip():
+            value = float(part)
+            if not math.isfinite(value):
+                raise ValueError("--thresholds values must be finite numbers")
+            out.append(value)
+    return sorted(set(out))
+
+
+_Sweep = Sequence[tuple[float, "Evaluation"]]
+
+
+def _sweep_rows(sweep: _Sweep) -> list[dict[str, object]]:
+    return [
+        {
+            "threshold": theta,
+            "accuracy": round(e.accuracy, 4),
+            "false_negative_rate": round(e.false_negative_rate, 4),
+            "false_positives_per_min": {
+                k: round(v, 3) for k, v in e.false_positives_per_min().items()
+            },
+        }
+        for theta, e in sweep
+    ]
+
+
+def _sweep_text(sweep: _Sweep) -> str:
+    lines = ["threshold  accuracy  missed  false positives / min"]
+    for theta, e in sweep:
+        fp = ", ".join(f"{k} {v:.3g}" for k, v in e.false_positives_per_min().items())
+        lines.append(
+            f"{theta:<9g}  {100 * e.accuracy:6.1f} %  "
+            f"{100 * e.false_negative_rate:4.1f} %  {fp}"
+        )
+    return "\n".join(lines)
+
+
+def _plot_sweep(path: str, sweep: _Sweep, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x = [theta for theta, _ in sweep]
+    fig, acc_ax = plt.subplots(figsize=(7.0, 4.2))
+    acc_ax.plot(
+        x, [100 * e.accuracy for _, e in sweep], "o-", color="tab:blue",
+        label="accuracy",
+    )  # fmt: skip
+    acc_ax.set_xlabel("decision threshold")
+    acc_ax.set_ylabel("accuracy, % of gestures", color="tab:blue")
+    fp_ax = acc_ax.twinx()
+    fps = [e.false_positives_per_min() for _, e in sweep]
+    colours = ("tab:red", "tab:orange", "tab:green", "tab:purple", "tab:brown")
+    for i, source in enumerate(sorted({k for fp in fps for k in fp})):
+        fp_ax.plot(
+            x, [fp.get(source, 0.0) for fp in fps], "s--",
+            color=colours[i % len(colours)], label=f"false positives, {source}",
+        )  # fmt: skip
+    fp_ax.set_ylabel("false positives per minute (symlog)")
+    fp_ax.set_yscale("symlog", linthresh=0.1)
+    handles, labels = acc_ax.get_legend_handles_labels()
+    more_h, more_l = fp_ax.get_legend_handles_labels()
+    acc_ax.legend(handles + more_h, labels + more_l, fontsize=8, loc="best")
+    acc_ax.set_title(title, fontsize=10)
+    acc_ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def _title(method: str, args: argparse.Namespace, accuracy: float) -> str:
     how = f"{args.cv_subjects}-fold leave-subjects-out" if args.cv_subjects else "model"
     return f"{method} ({how}): accuracy {100 * accuracy:.1f} %"
@@ -155,6 +249,13 @@ def run(args: argparse.Namespace) -> int:
     try:
         options = parse_options(args.option)
         reps = _reps(args.adapt_reps)
+        thresholds = _thresholds(args.thresholds)
+        if args.plot_thresholds and not thresholds:
+            return fail(
+                "--plot-thresholds needs --thresholds",
+                "give the thresholds to score, e.g. --thresholds 0.5,0.7,0.9",
+                ExitCode.USAGE,
+            )
         with progress_bar("evaluating", not args.json) as progress:
             data = load_data(args, progress)
             if not data.gestures and not data.negatives:
@@ -164,14 +265,20 @@ def run(args: argparse.Namespace) -> int:
                     ExitCode.NOINPUT,
                 )
             if args.method == DTW:
+                if thresholds:
+                    return fail(f"{DTW} has no threshold", code=ExitCode.USAGE)
                 return _dtw(args, data, progress)
-            figures, text, plot = _stream(args, data, options, reps, progress)
+            figures, text, plot, sweep = _stream(
+                args, data, options, reps, thresholds, progress
+            )
     except (DatasetError, ValueError) as e:
         return fail(str(e), code=ExitCode.DATAERR)
     except ModelError as e:
         return fail(str(e), code=ExitCode.DATAERR)
     if args.plot:
         _plot(args.plot, *plot)
+    if args.plot_thresholds:
+        _plot_sweep(args.plot_thresholds, sweep, plot[3])
     if args.json:
         emit_json(figures)
     else:
@@ -210,8 +317,9 @@ def _stream(
     data: Data,
     options: Mapping[str, float],
     reps: list[int],
+    thresholds: list[float],
     prog: Progress,
-) -> tuple[dict[str, object], str, _PlotArgs]:
+) -> tuple[dict[str, object], str, _PlotArgs, _Sweep]:
     import numpy as np
 
     from wristlinkd.core import crossval, methods
@@ -222,6 +330,7 @@ def _stream(
     rng = np.random.default_rng(args.seed)
     figures: dict[str, object]
     base_for: dict[str, bytes] = {}
+    runs: list[tuple[bytes, Sequence[Recording]]]
     if args.cv_subjects:
         if args.templates:
             raise ValueError("--cv-subjects trains its own models; drop --templates")
@@ -249,6 +358,13 @@ def _stream(
             for (f, subjects), model in zip(cv.folds, cv.models, strict=True)
         ]
         figures["cv_subjects"] = args.cv_subjects
+        runs = list(
+            zip(
+                cv.models,
+                crossval.fold_tests(data.gestures, data.negatives, args.cv_subjects),
+                strict=True,
+            )
+        )
         base_for = {
             r.meta.get("subject", ""): cv.model_for(r.meta.get("subject", ""))
             for r in data.gestures
@@ -269,8 +385,14 @@ def _stream(
         figures = ev.to_json()
         figures["model"] = args.templates or "(starter)"
         base_for = {r.meta.get("subject", ""): model for r in data.gestures}
+        runs = [(model, [*data.gestures, *data.negatives])]
     figures["method"] = method
     text = ev.render()
+    sweep: _Sweep = ()
+    if thresholds:
+        sweep = crossval.sweep_thresholds(method, runs, thresholds, prog)
+        figures["threshold_sweep"] = _sweep_rows(sweep)
+        text += "\n\n" + _sweep_text(sweep)
     if reps:
         rows = []
         for r in reps:
@@ -302,4 +424,4 @@ def _stream(
         ev.columns,
         _title(method, args, ev.accuracy),
     )
-    return figures, text, plot
+    return figures, text, plot, sweep

@@ -26,7 +26,7 @@ better trained), spotter (a small network over a gravity-aligned sliding
 window, with a null class), default (the best measured by cross-validation
 by subject; now spotter). Options (--option KEY=NUMBER) per method:
 correlation n, theta, prior_weight; spotter threshold, epochs, copies,
-negative_copies, hidden, negative_weight.
+negative_copies, hidden, members, negative_weight.
 
 examples:
   wristlinkd train my-gestures.csv --out my.json

@@ -10,6 +10,10 @@ subjects the same way (recordings without a subject by their position), so
 every recording is evaluated exactly once, by a model that never saw its
 subject.
 
+A threshold sweep (:func:`sweep_thresholds`) streams the same held-out
+recordings again through each fold's model with only its decision threshold
+changed: the accuracy / false-positive trade-off of one training run.
+
 Personalisation (the paper's future work): a person's first ``reps``
 repetitions of each gesture adapt the base model
 (:func:`wristlinkd.core.methods.adapt_model`); the base and the adapted
@@ -33,6 +37,7 @@ from wristlinkd.core.methods import (
     no_progress,
     subject_folds,
     train_model,
+    with_threshold,
 )
 from wristlinkd.core.recording import Recording
 from wristlinkd.core.scoring import Evaluation, StreamResult, evaluate_results, stream
@@ -42,7 +47,9 @@ __all__ = [
     "Personalisation",
     "cross_validate",
     "fold_of",
+    "fold_tests",
     "personalise",
+    "sweep_thresholds",
 ]
 
 Options = dict[str, float]
@@ -88,6 +95,52 @@ class CrossValidation:
         raise KeyError(subject)
 
 
+def fold_tests(
+    gestures: Sequence[Recording], negatives: Sequence[Recording], k: int
+) -> list[list[Recording]]:
+    """Return each fold's held-out recordings: its gestures, then its negatives."""
+    g_fold = fold_of(gestures, k)
+    n_fold = fold_of(negatives, k)
+    return [
+        [r for r, i in zip(gestures, g_fold, strict=True) if i == f]
+        + [r for r, i in zip(negatives, n_fold, strict=True) if i == f]
+        for f in range(k)
+    ]
+
+
+def sweep_thresholds(
+    method: str,
+    runs: Sequence[tuple[bytes, Sequence[Recording]]],
+    thresholds: Sequence[float],
+    progress: Progress = no_progress,
+) -> tuple[tuple[float, Evaluation], ...]:
+    """Score each threshold: every run's model, retuned, over its recordings.
+
+    Args:
+        method: the models' method.
+        runs: ``(model, held-out recordings)`` pairs, e.g. a
+            cross-validation's fold models with :func:`fold_tests`.
+        thresholds: the decision thresholds to score.
+        progress: called after each streamed recording.
+
+    Raises:
+        ModelError: if the method has no threshold, or one is out of range.
+    """
+    total = len(thresholds) * sum(len(tests) for _, tests in runs)
+    done = 0
+    out = []
+    for theta in thresholds:
+        results = []
+        for model, tests in runs:
+            recogniser = load_recogniser(method, with_threshold(method, model, theta))
+            for rec in tests:
+                results.append(stream(recogniser, rec))
+                done += 1
+                progress(done, total, f"threshold {theta:g}")
+        out.append((theta, evaluate_results(results)))
+    return tuple(out)
+
+
 def cross_validate(
     method: str,
     gestures: Sequence[Recording],
@@ -115,6 +168,7 @@ def cross_validate(
     n_fold = fold_of(negatives, k)
     if len({_subject(r) for r in gestures}) < k:
         raise DatasetError(f"need at least {k} subjects for {k} folds")
+    held_out = fold_tests(gestures, negatives, k)
     total = len(gestures) + len(negatives)
     done = 0
     all_results: list[StreamResult] = []
@@ -129,8 +183,7 @@ def cross_validate(
         model = train_model(method, train, seeds[f], options)
         models.append(model.model)
         recogniser = load_recogniser(method, model.model)
-        tests = [r for r, i in zip(gestures, g_fold, strict=True) if i == f]
-        tests += [r for r, i in zip(negatives, n_fold, strict=True) if i == f]
+        tests = held_out[f]
         results = []
         for rec in tests:
             results.append(stream(recogniser, rec))

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -76,6 +76,7 @@ __all__ = [
     "set_default",
     "subject_folds",
     "train_model",
+    "with_threshold",
 ]
 
 DEFAULT = "default"
@@ -135,6 +136,8 @@ class Method:
         adapt: base model bytes, one person's data, options -> model; or
             ``None`` if the method cannot personalise.
         options: the option names ``train`` understands.
+        retune: model bytes, a decision threshold -> the same model with
+            that threshold (``evaluate --thresholds``); or ``None``.
     """
 
     name: str
@@ -143,6 +146,7 @@ class Method:
     load: LoadFn
     adapt: AdaptFn | None = None
     options: tuple[str, ...] = ()
+    retune: Callable[[bytes, float], bytes] | None = None
 
 
 _METHODS: dict[str, Method] = {}
@@ -275,11 +279,31 @@ def adapt_model(
     return m.adapt(base, data, options or {})
 
 
+def with_threshold(method: str, model: bytes, threshold: float) -> bytes:
+    """Return ``model`` with another decision threshold (all else the same).
+
+    Raises:
+        ModelError: for an unknown method, one without a threshold to tune,
+            a file of another method, or a threshold the file cannot hold.
+    """
+    m = method_for(method, model)
+    if m.retune is None:
+        raise ModelError(f"method {m.name!r} has no decision threshold to sweep")
+    try:
+        return m.retune(model, threshold)
+    except (ModelError, UsageError) as e:
+        raise ModelError(f"threshold {threshold:g}: {e}") from None
+
+
 # -- the template methods ------------------------------------------------------
 
 
 def _load_templates(model: bytes) -> Recogniser:
     return TemplateRecogniser(TemplateSet.from_bytes(model))
+
+
+def _retune_templates(model: bytes, theta: float) -> bytes:
+    return TemplateSet.from_bytes(model).with_settings(theta=theta).to_bytes()
 
 
 def _adapt_templates(base: bytes, data: TrainingData, options: Options) -> TrainedModel:
@@ -427,6 +451,7 @@ register(
         load=_load_templates,
         adapt=_adapt_templates,
         options=("prior_weight",),
+        retune=_retune_templates,
     )
 )
 register(
@@ -438,17 +463,22 @@ register(
         load=_load_templates,
         adapt=_adapt_templates,
         options=("n", "theta", "prior_weight"),
+        retune=_retune_templates,
     )
 )
 
 
 # -- the spotter ---------------------------------------------------------------
 
-#: The spotter's decision threshold unless ``threshold`` is given: nested
-#: cross-validation by subject on GRWD (inner 3-fold CV on each outer fold's
-#: training subjects, maximising accuracy subject to the false positives)
-#: chose 0.99 in all five outer folds.
-SPOTTER_THRESHOLD = 0.99
+#: The spotter's decision threshold (on the ensemble's mean probability)
+#: unless ``threshold`` is given. Chosen on the 5-fold by-subject CV curve of
+#: the 3-member ensemble on GRWD (research pipeline): accuracy 89.2, 89.2,
+#: 88.8, 88.0, 86.2 % at 0.5, 0.6, 0.7, 0.8, 0.9, with GeoTec false positives
+#: 0.049, 0.020, 0.010, 0.000, 0.000 per minute and GRWD's other gestures
+#: 4.9, 3.5, 2.4, 1.8, 1.2 per minute; the rule: the highest threshold within
+#: 0.5 points of the best accuracy. (One network alone needed 0.99 to keep
+#: GeoTec under 0.1 per minute, and lost the gestures that costs.)
+SPOTTER_THRESHOLD = 0.7
 #: Option -> how it sets :class:`SpotterSettings` (counts are rounded).
 _SPOTTER_OPTIONS: dict[str, Callable[[float], dict[str, object]]] = {
     "threshold": lambda v: {"threshold": float(v)},
@@ -456,6 +486,7 @@ _SPOTTER_OPTIONS: dict[str, Callable[[float], dict[str, object]]] = {
     "copies": lambda v: {"copies": round(v)},
     "negative_copies": lambda v: {"negative_copies": round(v)},
     "hidden": lambda v: {"hidden": (round(v), round(v))},
+    "members": lambda v: {"members": round(v)},
     "negative_weight": lambda v: {"negative_weight": float(v)},
 }
 #: A negative whose ``source`` ends so is a hard negative.
@@ -506,6 +537,10 @@ def _load_spotter(model: bytes) -> Recogniser:
     return Spotter(SpotterModel.from_bytes(model))
 
 
+def _retune_spotter(model: bytes, threshold: float) -> bytes:
+    return replace(SpotterModel.from_bytes(model), threshold=threshold).to_bytes()
+
+
 def _adapt_spotter(base: bytes, data: TrainingData, options: Options) -> TrainedModel:
     seed = options.get("seed", 0.0)
     if not math.isfinite(seed):
@@ -528,6 +563,7 @@ register(
         load=_load_spotter,
         adapt=_adapt_spotter,
         options=(*_SPOTTER_OPTIONS, "seed", "adapt_epochs"),
+        retune=_retune_spotter,
     )
 )
 set_default("spotter")

@@ -16,19 +16,25 @@ Method ``spotter`` (issue 10; measured in ``/work/research-scratch/REPORT.md``):
    each, 16 x 0.1 s = 1.6 s: an out-and-back swipe lasts 1.2-1.5 s), kept in
    a preallocated ring; a new stream starts with the window filled with its
    first sample.
-4. **A multilayer perceptron** (ReLU, softmax over the labels and a null
-   class) scores the window once per completed bin. Feature
-   standardisation is folded into the first layer.
+4. **An ensemble of multilayer perceptrons** (ReLU, softmax over the
+   labels and a null class; the members differ only by their initialisation
+   and shuffling) scores the window once per completed bin: the window's
+   probabilities are the mean of the members'. Averaging members calls
+   everyday motion a gesture far less often than any one of them does, so a
+   lower threshold keeps more gestures at the same false positives. Feature
+   standardisation is folded into each member's first layer.
 5. **Decision**: the best label wins if its probability exceeds
    ``threshold`` for ``consecutive`` evaluations, unless the arm's posture
    at the window's start says it is hanging or pointing up (the ``up``
    component along the forearm axis above ``posture_max``: nobody flies from
    there, and walking arm swing lives there); after a detection nothing is
-   detected for ``refractory_s`` of stream time (SPEC's 1 s latency window).
+   detected for ``refractory_s`` of stream time (SPEC's 1 s latency window),
+   and the same label not again until it has stopped winning (re-arm: one
+   slow motion is one detection).
 
 Fixed cost per sample: a few dozen scalar operations, an in-place 9-vector
-update, and every ``bin_samples`` samples one in-place forward pass; no
-per-sample array allocation.
+update, and every ``bin_samples`` samples one in-place forward pass per
+member; no per-sample array allocation.
 
 The model file is JSON (``format``/``version``/``method`` first, like every
 wristlinkd model file) with the arrays as base64 little-endian float32:
@@ -55,10 +61,12 @@ __all__ = [
     "FORMAT_VERSION",
     "METHOD",
     "SIGNALS",
+    "Network",
     "Spotter",
     "SpotterModel",
     "batch_probabilities",
     "decide",
+    "member_probabilities",
     "resample_streams",
     "resampled_signals",
     "tilt_signals",
@@ -66,7 +74,10 @@ __all__ = [
 ]
 
 FORMAT = "wristlinkd-model"
-FORMAT_VERSION = 1
+#: Version 2 holds an ensemble (``members``); version 1 files (one network,
+#: ``layers`` at the top) still load, as an ensemble of one.
+FORMAT_VERSION = 2
+_READS_VERSIONS = (1, 2)
 METHOD = "spotter"
 #: The nine channels, in order: tilted linear acceleration (m/s2), tilted
 #: gyroscope rate (rad/s), the unit gravity reaction in the watch frame.
@@ -203,6 +214,21 @@ def _integer(meta: Mapping[str, object], key: str, low: int, high: int) -> int:
 
 
 @dataclass(frozen=True)
+class Network:
+    """One member of the ensemble: a multilayer perceptron.
+
+    Attributes:
+        weights: layer matrices, the first ``(bins * 9, h1)``; the feature
+            layout is bin-major (oldest bin first), :data:`SIGNALS` within;
+            ReLU between layers, softmax after the last.
+        biases: layer offsets.
+    """
+
+    weights: tuple[F64, ...]
+    biases: tuple[F64, ...]
+
+
+@dataclass(frozen=True)
 class SpotterModel:
     """A trained spotter: network, window geometry and decision settings.
 
@@ -212,10 +238,9 @@ class SpotterModel:
         rate_hz: the model's sample rate.
         bins: bins in the window.
         bin_samples: model samples per bin (one evaluation per bin).
-        weights: layer matrices, the first ``(bins * 9, h1)``; the feature
-            layout is bin-major (oldest bin first), :data:`SIGNALS` within.
-        biases: layer offsets.
-        threshold: probability a label must exceed, in (0, 1].
+        members: the ensemble; a window's probabilities are the mean of the
+            members' softmax outputs.
+        threshold: mean probability a label must exceed, in (0, 1].
         refractory_s: no detection this long after one (stream time).
         consecutive: evaluations in a row above threshold, same label.
         posture_max: no detection while ``|up . forearm|`` at the window's
@@ -229,8 +254,7 @@ class SpotterModel:
     rate_hz: float
     bins: int
     bin_samples: int
-    weights: tuple[F64, ...]
-    biases: tuple[F64, ...]
+    members: tuple[Network, ...]
     threshold: float
     refractory_s: float = 1.0
     consecutive: int = 1
@@ -257,7 +281,8 @@ class SpotterModel:
             "format": FORMAT,
             "version": FORMAT_VERSION,
             "method": METHOD,
-            "description": "gesture spotter: MLP over a gravity-aligned sliding window",
+            "description": "gesture spotter: an ensemble of MLPs over a "
+            "gravity-aligned sliding window",
             "labels": list(self.labels),
             "null_class": "last output",
             "signals": list(SIGNALS),
@@ -272,9 +297,15 @@ class SpotterModel:
             "posture_max": self.posture_max,
             "forearm_axis": self.forearm_axis,
             "max_gap_ms": self.max_gap_ms,
-            "layers": [
-                {"weights": _encode(w), "bias": _encode(b)}
-                for w, b in zip(self.weights, self.biases, strict=True)
+            "ensemble": "mean of the members' softmax probabilities",
+            "members": [
+                {
+                    "layers": [
+                        {"weights": _encode(w), "bias": _encode(b)}
+                        for w, b in zip(n.weights, n.biases, strict=True)
+                    ]
+                }
+                for n in self.members
             ],
             "training": dict(self.training),
         }
@@ -301,25 +332,30 @@ class SpotterModel:
                 f"not a spotter model (format {doc.get('format')!r}, "
                 f"method {doc.get('method')!r})"
             )
-        if doc.get("version") != FORMAT_VERSION:
+        version = doc.get("version")
+        if isinstance(version, bool) or version not in _READS_VERSIONS:
             raise ModelError(
-                f"spotter model version {doc.get('version')!r}; "
-                f"this reads {FORMAT_VERSION}"
+                f"spotter model version {version!r}; this reads "
+                + " and ".join(str(v) for v in _READS_VERSIONS)
             )
         labels = doc.get("labels")
         if not isinstance(labels, list) or not all(isinstance(x, str) for x in labels):
             raise ModelError("model field 'labels' must be a list of strings")
         if doc.get("signals") != list(SIGNALS):
             raise ModelError(f"model signals must be {list(SIGNALS)}")
-        layers = doc.get("layers")
-        if not isinstance(layers, list) or not layers:
-            raise ModelError("model field 'layers' must be a non-empty list")
-        weights, biases = [], []
-        for i, layer in enumerate(layers):
-            if not isinstance(layer, dict):
-                raise ModelError(f"layer {i} is not an object")
-            weights.append(_decode(layer.get("weights"), f"layer {i} weights"))
-            biases.append(_decode(layer.get("bias"), f"layer {i} bias"))
+        members: tuple[Network, ...]
+        if version == 1:
+            members = (_network(doc.get("layers"), ""),)
+        else:
+            docs = doc.get("members")
+            if not isinstance(docs, list) or not docs:
+                raise ModelError("model field 'members' must be a non-empty list")
+            members = tuple(
+                _network(
+                    m.get("layers") if isinstance(m, dict) else None, f"member {k} "
+                )
+                for k, m in enumerate(docs)
+            )
         training = doc.get("training", {})
         if not isinstance(training, dict):
             raise ModelError("model field 'training' must be an object")
@@ -329,8 +365,7 @@ class SpotterModel:
                 rate_hz=_number(doc, "rate_hz", 1.0, 1000.0),
                 bins=_integer(doc, "bins", 1, 1000),
                 bin_samples=_integer(doc, "bin_samples", 1, 1000),
-                weights=tuple(weights),
-                biases=tuple(biases),
+                members=members,
                 threshold=_number(doc, "threshold", 0.0, 1.0),
                 refractory_s=_number(doc, "refractory_s", 0.0, 60.0),
                 consecutive=_integer(doc, "consecutive", 1, 100),
@@ -343,19 +378,39 @@ class SpotterModel:
             raise ModelError(str(e)) from None
 
 
+def _network(layers: object, what: str) -> Network:
+    """Parse one member's ``layers`` list (shapes are checked by the model)."""
+    if not isinstance(layers, list) or not layers:
+        raise ModelError(f"model field '{what}layers' must be a non-empty list")
+    weights, biases = [], []
+    for i, layer in enumerate(layers):
+        if not isinstance(layer, dict):
+            raise ModelError(f"{what}layer {i} is not an object")
+        weights.append(_decode(layer.get("weights"), f"{what}layer {i} weights"))
+        biases.append(_decode(layer.get("bias"), f"{what}layer {i} bias"))
+    return Network(tuple(weights), tuple(biases))
+
+
 def _check(m: SpotterModel) -> None:
     """Raise :class:`ModelError` if the model is inconsistent."""
     if not m.labels or len(set(m.labels)) != len(m.labels) or "" in m.labels:
         raise ModelError("labels must be distinct non-empty strings")
-    if len(m.weights) != len(m.biases) or not m.weights:
-        raise ModelError("weights and biases must pair up")
-    n_in = m.bins * N_SIGNALS
-    for i, (w, b) in enumerate(zip(m.weights, m.biases, strict=True)):
-        if w.ndim != 2 or b.shape != (w.shape[1],) or w.shape[0] != n_in:
-            raise ModelError(f"layer {i}: weights {w.shape} / bias {b.shape} mismatch")
-        n_in = w.shape[1]
-    if n_in != len(m.labels) + 1:
-        raise ModelError(f"the network has {n_in} outputs for {len(m.labels)} labels")
+    if not m.members:
+        raise ModelError("the ensemble needs at least one member")
+    for k, net in enumerate(m.members):
+        if len(net.weights) != len(net.biases) or not net.weights:
+            raise ModelError(f"member {k}: weights and biases must pair up")
+        n_in = m.bins * N_SIGNALS
+        for i, (w, b) in enumerate(zip(net.weights, net.biases, strict=True)):
+            if w.ndim != 2 or b.shape != (w.shape[1],) or w.shape[0] != n_in:
+                raise ModelError(
+                    f"member {k} layer {i}: weights {w.shape} / bias {b.shape} mismatch"
+                )
+            n_in = w.shape[1]
+        if n_in != len(m.labels) + 1:
+            raise ModelError(
+                f"member {k} has {n_in} outputs for {len(m.labels)} labels"
+            )
     if not (0.0 < m.threshold <= 1.0) or not (1.0 <= m.rate_hz <= 1000.0):
         raise ModelError("threshold must be in (0, 1], rate_hz in [1, 1000]")
     if m.bins < 1 or m.bin_samples < 1 or m.consecutive < 1:
@@ -367,17 +422,25 @@ def _check(m: SpotterModel) -> None:
 # -- batch (training, evaluation) and streaming share these --------------------
 
 
-def _forward(model: SpotterModel, x: F64) -> F64:
-    """Return softmax probabilities for feature rows ``x``, ``(n, labels + 1)``."""
+def member_probabilities(net: Network, x: F64) -> F64:
+    """Return one member's softmax for feature rows ``x``, ``(n, labels + 1)``."""
     h = x
-    last = len(model.weights) - 1
-    for i, (w, b) in enumerate(zip(model.weights, model.biases, strict=True)):
+    last = len(net.weights) - 1
+    for i, (w, b) in enumerate(zip(net.weights, net.biases, strict=True)):
         h = h @ w + b
         if i < last:
             h = np.maximum(h, 0.0)
     h = h - h.max(axis=1, keepdims=True)
     e = np.exp(h)
     return np.asarray(e / e.sum(axis=1, keepdims=True), dtype=np.float64)
+
+
+def _forward(model: SpotterModel, x: F64) -> F64:
+    """Return the ensemble's probabilities for feature rows ``x``."""
+    total = member_probabilities(model.members[0], x)
+    for net in model.members[1:]:
+        total += member_probabilities(net, x)
+    return total / len(model.members)
 
 
 def _stream_rows(t_ms: F64, max_gap_ms: float) -> list[F64]:
@@ -486,7 +549,14 @@ def decide(
 
 
 class _Decider:
-    """Threshold, posture gate, consecutive evaluations, refractory window."""
+    """Threshold, posture gate, consecutive evaluations, refractory, re-arm.
+
+    Re-arm: after a detection the same label is latched until an evaluation
+    where it is not the winner above threshold. One long motion (a slow
+    swipe that wins early and still wins after the refractory window) is
+    one detection, not two; a second gesture of the same kind comes after a
+    pause in which the null class or another label wins.
+    """
 
     def __init__(self, model: SpotterModel) -> None:
         self._theta = model.threshold
@@ -499,10 +569,13 @@ class _Decider:
         self._blocked_until_ms = -math.inf
         self._run = 0
         self._run_label = -1
+        self._latched = -1
 
     def step(self, t_ms: float, label: int, p: float, posture: float) -> bool:
         """Take one evaluation; return whether it is a detection."""
-        if t_ms <= self._blocked_until_ms:
+        if label != self._latched or p <= self._theta:
+            self._latched = -1
+        if t_ms <= self._blocked_until_ms or label == self._latched:
             self._run = 0
             return False
         if p <= self._theta or posture > self._posture_max:
@@ -513,6 +586,7 @@ class _Decider:
         if self._run < self._need:
             return False
         self._blocked_until_ms = t_ms + self._refractory_ms
+        self._latched = label
         self._run = 0
         self._run_label = -1
         return True
@@ -546,12 +620,19 @@ class Spotter:
         self._views = [
             self._ring[p + 1 : p + 1 + m.bins].reshape(-1) for p in range(m.bins)
         ]
-        self._w = [np.ascontiguousarray(w) for w in m.weights]
-        self._b = [np.ascontiguousarray(b) for b in m.biases]
-        self._h = [np.zeros(w.shape[1]) for w in m.weights]
-        self._probs = self._h[-1]
+        # Per member: contiguous layers and preallocated activations.
+        self._nets = [
+            (
+                [np.ascontiguousarray(w) for w in net.weights],
+                [np.ascontiguousarray(b) for b in net.biases],
+                [np.zeros(w.shape[1]) for w in net.weights],
+            )
+            for net in m.members
+        ]
+        self._probs = np.zeros(len(m.labels) + 1)
         self._labels_view = self._probs[:-1]
         self._ones = np.ones(len(self._probs))
+        self._inv_members = 1.0 / len(m.members)
         self._cur = np.zeros(N_SIGNALS)
         self._prev = np.zeros(N_SIGNALS)
         self._tmp = np.zeros(N_SIGNALS)
@@ -659,26 +740,31 @@ class Spotter:
         return self._evaluate(self._views[p], t_ms)
 
     def _evaluate(self, x: F64, t_ms: float) -> Detection | None:
-        h_in = x
-        last = len(self._w) - 1
-        for i in range(last + 1):
-            h = self._h[i]
-            np.dot(h_in, self._w[i], out=h)
-            h += self._b[i]
-            if i < last:
-                np.maximum(h, 0.0, out=h)
-            h_in = h
-        # Softmax without numpy reductions (they allocate an iterator buffer):
-        # argmax, a scalar shift, exp, and a dot product for the sum.
-        z = self._probs
-        z -= z.item(int(z.argmax()))
-        np.exp(z, out=z)
-        z *= 1.0 / float(np.dot(z, self._ones))
+        probs = self._probs
+        probs[:] = 0.0
+        for ws, bs, hs in self._nets:
+            h_in = x
+            last = len(ws) - 1
+            for i in range(last + 1):
+                h = hs[i]
+                np.dot(h_in, ws[i], out=h)
+                h += bs[i]
+                if i < last:
+                    np.maximum(h, 0.0, out=h)
+                h_in = h
+            # Softmax without numpy reductions (they allocate an iterator
+            # buffer): argmax, a scalar shift, exp, a dot product for the sum.
+            z = hs[-1]
+            z -= z.item(int(z.argmax()))
+            np.exp(z, out=z)
+            z *= 1.0 / float(np.dot(z, self._ones))
+            probs += z
+        probs *= self._inv_members
         self._evaluated = True
         self.evaluations += 1
         self.last_evaluation_ms = t_ms
         k = int(self._labels_view.argmax())
-        p = z.item(k)
+        p = probs.item(k)
         posture = abs(x.item(self._posture_col))
         if self._decider.step(t_ms, k, p, posture):
             return Detection(self.model.labels[k], p, t_ms)

@@ -22,10 +22,12 @@ What training does, in order:
    ``tail_fraction`` of a window after it; in between it is not used.
    Every window of a negative recording, and every window away from a
    gesture, is null.
-5. **A multilayer perceptron** (ReLU, softmax cross-entropy, classes
-   balanced, negatives weighted by ``negative_weight``), trained by Adam
-   with the given ``numpy.random.Generator`` (a seed reproduces a model);
-   the feature standardisation is folded into the first layer.
+5. **An ensemble of ``members`` multilayer perceptrons** (ReLU, softmax
+   cross-entropy, classes balanced, negatives weighted by
+   ``negative_weight``), each trained by Adam on the same windows from its
+   own initialisation and shuffling, all drawn from the given
+   ``numpy.random.Generator`` (a seed reproduces a model); the feature
+   standardisation is folded into each member's first layer.
 
 Pure: numpy only, no I/O; the recordings come in as
 :class:`~wristlinkd.core.recording.Recording` values and the model leaves
@@ -47,6 +49,7 @@ from wristlinkd.core.recording import Recording
 from wristlinkd.core.signals import GRAVITY_M_S2
 from wristlinkd.core.spotter import (
     N_SIGNALS,
+    Network,
     SpotterModel,
     resample_streams,
     tilt_signals,
@@ -80,7 +83,9 @@ class SpotterSettings:
         bins: bins in the window.
         bin_samples: model samples per bin (one evaluation per bin).
         hidden: hidden layer widths.
-        epochs: passes over the training windows.
+        members: networks in the ensemble (each trained on the same windows
+            from its own initialisation and shuffling).
+        epochs: passes over the training windows, per member.
         batch_size: windows per Adam step.
         learning_rate: Adam's step size.
         l2: weight decay.
@@ -111,6 +116,7 @@ class SpotterSettings:
     bins: int = 16
     bin_samples: int = 5
     hidden: tuple[int, ...] = (128, 128)
+    members: int = 3
     epochs: int = 15
     batch_size: int = 512
     learning_rate: float = 1e-3
@@ -159,7 +165,9 @@ class SpotterSettings:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise UsageError(f"{name} must be finite and >= 0")
-        counts = ("bins", "bin_samples", "epochs", "batch_size", "consecutive")
+        counts = (
+            "bins", "bin_samples", "members", "epochs", "batch_size", "consecutive",
+        )  # fmt: skip
         if any(getattr(self, n) < 1 for n in counts) or self.copies < 0:
             raise UsageError(f"{counts} must be >= 1 and copies >= 0")
         if self.negative_copies < 0 or any(h < 1 for h in self.hidden):
@@ -527,10 +535,18 @@ def train_spotter(
     sd = x.std(axis=0) + 1e-3
     z = ((x - mu) / sd).astype(np.float32)
     sizes = [x.shape[1], *st.hidden, null + 1]
-    ws, bs, loss = _fit(z, y, w.astype(np.float32), sizes, rng, st, progress)
-    # Fold the standardisation into the first layer: (x - mu) / sd @ W + b.
-    bs[0] = bs[0] - (mu / sd) @ ws[0]
-    ws[0] = ws[0] / sd[:, None]
+    members: list[Network] = []
+    losses: list[float] = []
+    for k in range(st.members):
+        ws, bs, loss = _fit(
+            z, y, w.astype(np.float32), sizes, rng, st, _member(progress, k, st)
+        )
+        # Fold the standardisation into the first layer: (x - mu) / sd @ W + b.
+        bs[0] = bs[0] - (mu / sd) @ ws[0]
+        ws[0] = ws[0] / sd[:, None]
+        members.append(Network(tuple(ws), tuple(bs)))
+        losses.append(loss)
+    loss = float(np.mean(losses))
     summary: dict[str, object] = {
         **(provenance or {}),
         "gesture_recordings": len(gestures),
@@ -540,6 +556,7 @@ def train_spotter(
         },
         "events_skipped_no_motion": len(skipped),
         "final_loss": round(loss, 6),
+        "final_loss_per_member": [round(v, 6) for v in losses],
         "settings": {
             k: list(v) if isinstance(v, tuple) else v for k, v in asdict(st).items()
         },
@@ -549,8 +566,7 @@ def train_spotter(
         rate_hz=st.rate_hz,
         bins=st.bins,
         bin_samples=st.bin_samples,
-        weights=tuple(ws),
-        biases=tuple(bs),
+        members=tuple(members),
         threshold=st.threshold,
         refractory_s=st.refractory_s,
         consecutive=st.consecutive,
@@ -565,9 +581,20 @@ def train_spotter(
         "windows per class: "
         + ", ".join(f"{k} {v}" for k, v in zip((*labels, "null"), count, strict=True)),
         f"events skipped (no motion inside): {len(skipped)}",
-        f"final training loss {loss:.4f}",
+        f"final training loss {loss:.4f} (mean of {st.members} members)",
     )
     return TrainedSpotter(model.to_bytes(), report)
+
+
+def _member(progress: Progress, k: int, st: SpotterSettings) -> Progress:
+    """Return ``progress`` told member ``k``'s epochs as part of the whole."""
+
+    def told(done: int, total: int, what: str) -> None:
+        progress(
+            k * total + done, st.members * total, f"member {k + 1}/{st.members} {what}"
+        )
+
+    return told
 
 
 def adapt_spotter(
@@ -583,11 +610,11 @@ def adapt_spotter(
 
     The person's recordings give gesture windows and, from the time around
     the gestures, null windows (augmented ``copies`` times, as in training);
-    the first layer stays as it is (the base's features), the later layers
-    are fine-tuned from the base's weights by Adam, the weight decay pulling
-    towards the base's weights (so a few repetitions bend the base model
-    rather than replace it). Events whose label the base does not know are
-    skipped (reported).
+    in every member of the ensemble the first layer stays as it is (the
+    base's features), the later layers are fine-tuned from the base's
+    weights by Adam, the weight decay pulling towards the base's weights (so
+    a few repetitions bend the base model rather than replace it). Events
+    whose label the base does not know are skipped (reported).
 
     Raises:
         ModelError: if ``base`` is not a spotter model file.
@@ -624,20 +651,27 @@ def adapt_spotter(
     if (count[:null] == 0).all():
         raise DatasetError("no gesture windows to adapt with")
     w = 1.0 / count[y] * len(y) / np.count_nonzero(count)
-    # The base's first layer (standardisation folded in) gives the features.
-    h = np.maximum(x @ m.weights[0] + m.biases[0], 0.0) if len(m.weights) > 1 else x
-    first = 1 if len(m.weights) > 1 else 0
-    sizes = [h.shape[1], *(wt.shape[1] for wt in m.weights[first:])]
-    ws, bs, loss = _fit(
-        h.astype(np.float32),
-        y,
-        w.astype(np.float32),
-        sizes,
-        rng,
-        st,
-        progress,
-        init=(m.weights[first:], m.biases[first:]),
-    )
+    st = replace(st, members=len(m.members))
+    members: list[Network] = []
+    losses: list[float] = []
+    for k, net in enumerate(m.members):
+        # The base's first layer (standardisation folded in) gives the features.
+        first = 1 if len(net.weights) > 1 else 0
+        h = np.maximum(x @ net.weights[0] + net.biases[0], 0.0) if first else x
+        sizes = [h.shape[1], *(wt.shape[1] for wt in net.weights[first:])]
+        ws, bs, loss = _fit(
+            h.astype(np.float32),
+            y,
+            w.astype(np.float32),
+            sizes,
+            rng,
+            st,
+            _member(progress, k, st),
+            init=(net.weights[first:], net.biases[first:]),
+        )
+        members.append(Network((*net.weights[:first], *ws), (*net.biases[:first], *bs)))
+        losses.append(loss)
+    loss = float(np.mean(losses))
     training = dict(m.training)
     training["adapted"] = {
         "recordings": len(gestures),
@@ -650,12 +684,7 @@ def adapt_spotter(
         "copies": copies,
         "final_loss": round(loss, 6),
     }
-    adapted = replace(
-        m,
-        weights=(*m.weights[:first], *ws),
-        biases=(*m.biases[:first], *bs),
-        training=training,
-    )
+    adapted = replace(m, members=tuple(members), training=training)
     report = (
         f"spotter adapted with {len(gestures)} recordings: windows per class "
         + ", ".join(
