@@ -29,6 +29,13 @@ MAX_PEERS = 8
 MAX_PENDING = 4 * MAX_PEERS
 #: Packets per transport in CI (the bench sends 100,000 each).
 FUZZ = {"ws": 6_000, "udp": 30_000, "http": 3_000}
+#: The attackers' CPU priority here. On a network the attacker's own work runs
+#: on its own machine; in this test three attackers, the daemon, the
+#: simulator and the pilot share two cores, and attackers at the same
+#: priority can starve the pilot's process for longer than the 0.3 s watch
+#: timeout (seen once in CI). The daemon still decodes and refuses every
+#: packet; `wristlinkd bench faults` measures with attackers at full priority.
+ATTACKER_NICE = 10
 
 
 @pytest_asyncio.fixture(scope="module", loop_scope="module")
@@ -80,7 +87,9 @@ async def test_fuzzed_packets_on_every_transport(
     sent_before = len(pilot.sent)
     told = len(pilot.states())
     attackers = [
-        AttackerProcess(t, rig.d.ports[t], count=n, token=RIG_TOKEN, seed=i)
+        AttackerProcess(
+            t, rig.d.ports[t], count=n, token=RIG_TOKEN, seed=i, nice=ATTACKER_NICE
+        )
         for i, (t, n) in enumerate(FUZZ.items())
     ]
     reports = await stream_while(pilot, attackers)
@@ -111,8 +120,9 @@ async def test_a_flood_and_a_crowd(rig: Rig, pilot: ScriptedPilot) -> None:
     told = len(pilot.states())
     rss0 = rig.process.rss_kb() or 0
     flood = AttackerProcess(
-        "udp", rig.d.ports["udp"], count=40_000, token=None, rate_pps=10_000, seed=9
-    )
+        "udp", rig.d.ports["udp"], count=40_000, token=None, rate_pps=10_000, seed=9,
+        nice=ATTACKER_NICE,
+    )  # fmt: skip
     async with RssSampler(rig.process.rss_kb) as rss:
         people = asyncio.create_task(crowd(rig.d.url("ws"), RIG_TOKEN, hold_s=4.0))
         reports = await stream_while(pilot, [flood], also=people)

@@ -66,7 +66,9 @@ class AttackerProcess:
         token: str | None,
         seed: int = 0,
         rate_pps: float | None = None,
+        nice: int = 0,
     ) -> None:
+        """``nice`` lowers the attacker's CPU priority (see ``--nice``)."""
         self.argv = [
             sys.executable,
             "-m",
@@ -83,6 +85,8 @@ class AttackerProcess:
             self.argv += ["--token", token]
         if rate_pps is not None:
             self.argv += ["--rate", f"{rate_pps:g}"]
+        if nice:
+            self.argv += ["--nice", str(nice)]
         self._process: asyncio.subprocess.Process | None = None
         self._result: asyncio.Task[tuple[bytes, bytes]] | None = None
 

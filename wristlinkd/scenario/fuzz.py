@@ -27,6 +27,7 @@ import hashlib
 import hmac
 import json
 import math
+import os
 import random
 import secrets
 import struct
@@ -549,7 +550,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--token", help="the pairing token (omit: an outsider)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rate", type=float, help="UDP packets per second")
+    p.add_argument(
+        "--nice",
+        type=int,
+        default=0,
+        help="lower this process's CPU priority by N first (an attacker that "
+        "shares the daemon's machine only in a test)",
+    )
     a = p.parse_args(argv)
+    if a.nice > 0:
+        os.nice(a.nice)
     report = asyncio.run(
         attack(
             a.transport,
