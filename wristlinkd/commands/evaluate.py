@@ -47,8 +47,8 @@ examples:
   wristlinkd evaluate --method paper --cv-subjects 5 \\
       --dataset grwd grwd_gestures.npz --dataset geotec sw_har_watch.npz --json
   wristlinkd evaluate --method dtw-baseline --cv-subjects 5 --dataset grwd grwd.npz
-  wristlinkd evaluate --model me.json --thresholds 0.5,0.6,0.7,0.8,0.9 \
-      my-test.csv my-walk.csv --plot-thresholds tradeoff.png
+  wristlinkd evaluate --model me.json --thresholds 0.5,0.6,0.7,0.8,0.9 \\
+      my-test.csv --dataset geotec sw_har_watch.npz --plot-thresholds t.png
 """
 
 DTW = "dtw-baseline"
