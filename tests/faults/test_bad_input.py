@@ -36,6 +36,13 @@ FUZZ = {"ws": 6_000, "udp": 30_000, "http": 3_000}
 #: timeout (seen once in CI). The daemon still decodes and refuses every
 #: packet; `wristlinkd bench faults` measures with attackers at full priority.
 ATTACKER_NICE = 10
+#: The watch timeout in this rig. The default (0.3 s) is what `wristlinkd
+#: bench faults` holds the pilot to under attack ("never held"); here the
+#: attackers, a crowd of 50 peers in the test's own event loop, the daemon,
+#: the simulator and the pilot share two CPU cores, and a scheduling stall
+#: past 0.3 s happened in 2 of 4 CI runs without being a daemon fault. A
+#: second still catches a daemon that stops serving the pilot.
+WATCH_TIMEOUT_S = 1.0
 
 
 @pytest_asyncio.fixture(scope="module", loop_scope="module")
@@ -44,7 +51,10 @@ async def rig(tmp_path_factory: pytest.TempPathFactory) -> AsyncIterator[Rig]:
     not the error limit, which the adapter tests cover)."""
     directory: Path = tmp_path_factory.mktemp("input-rig")
     settings = RigSettings(
-        sections={"watch": {"error_limit": 1000, "error_window_s": 0.1}}
+        sections={
+            "watch": {"error_limit": 1000, "error_window_s": 0.1},
+            "safety": {"watch_timeout_s": WATCH_TIMEOUT_S},
+        }
     )
     async with Rig(directory, settings) as r:
         yield r
