@@ -421,18 +421,13 @@ def test_evaluate_sweeps_thresholds_of_a_model_file(
     code, _, err = _run(capsys, "evaluate", *SMALL, "--plot-thresholds", "x.png")
     assert code == ExitCode.USAGE
     assert "--plot-thresholds needs --thresholds" in err
-    code, _, err = _run(
-        capsys, "evaluate", "--templates", str(paper_model), *SMALL,
-        "--thresholds", "0.5,nan",
-    )  # fmt: skip
-    assert code == ExitCode.DATAERR
-    assert "finite" in err
-    code, _, err = _run(
-        capsys, "evaluate", "--templates", str(paper_model), *SMALL,
-        "--thresholds", "1.5",
-    )  # fmt: skip
-    assert code == ExitCode.DATAERR
-    assert "threshold 1.5" in err
+    for bad, says in (("0.5,nan", "finite"), ("1.5", "threshold 1.5")):
+        code, _, err = _run(
+            capsys, "evaluate", "--templates", str(paper_model), *SMALL,
+            "--thresholds", bad,
+        )  # fmt: skip
+        assert code == ExitCode.DATAERR
+        assert says in err
 
 
 def test_spotter_trains_evaluates_cross_validates_and_benches(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING
 
@@ -165,8 +166,6 @@ def _reps(text: str) -> list[int]:
 
 
 def _thresholds(text: str) -> list[float]:
-    import math
-
     out = []
     for part in text.split(","):
         if part.strip():

@@ -20,7 +20,7 @@ _READY = re.compile(r"wristlinkd sim ready: .*?mavlink=(\S+)")
 _CLIENT = {"tcpin": "tcpout", "udpin": "udpout", "udpout": "udpin", "tcpout": "tcpin"}
 
 
-async def _terminate(
+async def terminate(
     process: asyncio.subprocess.Process,
     reader: asyncio.Task[None] | None,
     timeout_s: float,
@@ -64,7 +64,7 @@ class SimulatorProcess:
 
     async def stop(self, timeout_s: float = 10.0) -> int:
         """SIGTERM, wait, SIGKILL on overrun; always reaps the child."""
-        await _terminate(self.process, self._reader, timeout_s)
+        await terminate(self.process, self._reader, timeout_s)
         return int(self.process.returncode or 0)
 
 
@@ -174,7 +174,7 @@ class DaemonProcess:
 
     async def stop(self, timeout_s: float = 15.0) -> int:
         """SIGTERM, wait, SIGKILL on overrun; always reaps the child."""
-        await _terminate(self.process, self._reader, timeout_s)
+        await terminate(self.process, self._reader, timeout_s)
         self.sock.close()
         return int(self.process.returncode or 0)
 

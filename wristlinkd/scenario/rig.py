@@ -57,7 +57,11 @@ from wristlinkd.daemon.root import Bound, DaemonOptions, run_daemon
 from wristlinkd.scenario.bugs import Bugs
 from wristlinkd.scenario.motion import WatchMotion, personal_model
 from wristlinkd.scenario.pilot import PilotError, ScriptedPilot
-from wristlinkd.scenario.processes import SimulatorProcess, start_simulator
+from wristlinkd.scenario.processes import (
+    SimulatorProcess,
+    start_simulator,
+    terminate,
+)
 
 __all__ = [
     "RIG_TOKEN",
@@ -327,13 +331,8 @@ class DaemonProcess(_Daemon):
         """SIGTERM (no restart), wait; SIGKILL on overrun. Return the exit code."""
         self._stopping.set()
         process = self.process
-        if process is not None and process.returncode is None:
-            process.send_signal(signal.SIGTERM)
-            try:
-                await asyncio.wait_for(process.wait(), timeout_s)
-            except TimeoutError:
-                process.kill()
-                await process.wait()
+        if process is not None:
+            await terminate(process, None, timeout_s)
         if self._supervisor is not None:
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(self._supervisor, timeout_s)
