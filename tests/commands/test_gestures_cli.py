@@ -12,6 +12,7 @@ import pytest
 from wristlinkd.cli import main
 from wristlinkd.core.errors import ExitCode
 from wristlinkd.core.forearm import Person, generate_session
+from wristlinkd.core.methods import SPOTTER_THRESHOLD
 from wristlinkd.core.recording import format_recording
 
 
@@ -152,7 +153,7 @@ def test_cross_validation_and_personalisation(
     fig = json.loads(out)
     assert fig["cv_subjects"] == 3
     assert len(fig["folds"]) == 3
-    assert fig["folds"][0]["subjects"] == ["gen-0"]
+    assert fig["folds"][0]["people"] == ["generated-seed0:0"]
     assert fig["folds"][0]["model"] == {"n": 35, "theta": 0.75, "rate_hz": 50.0}
     row = fig["personalisation"][0]
     assert row["reps"] == 1
@@ -442,6 +443,14 @@ def test_spotter_trains_evaluates_cross_validates_and_benches(
     assert "spotter: 24 gesture recordings, 10 negatives" in text
     assert json.loads(out.read_text())["method"] == "spotter"
     code, text, _ = _run(
+        capsys, "train", *SMALL, "--method", "spotter", *TINY_SPOTTER,
+        "--option", "threshold=0.8", "--out", str(tmp_path / "t.json"), "--json",
+    )  # fmt: skip
+    assert code == 0
+    summary = json.loads(text)
+    assert summary["model"] == {"threshold": 0.8}
+    assert summary["threshold_choice"] == {"chosen": 0.8, "rule": "given"}
+    code, text, _ = _run(
         capsys, "evaluate", "--method", "spotter", "--templates", str(out), *SMALL,
         "--seed", "9", "--json",
     )  # fmt: skip
@@ -451,17 +460,19 @@ def test_spotter_trains_evaluates_cross_validates_and_benches(
     assert fig["gestures"] == 24
     assert set(fig["false_positives_per_min"]) == {"generated-motion"}
     plot = tmp_path / "sweep.png"
+    default = SPOTTER_THRESHOLD
     code, text, _ = _run(
         capsys, "evaluate", "--method", "spotter", "--cv-subjects", "2", *SMALL,
-        *TINY_SPOTTER, "--adapt-reps", "1", "--thresholds", "0.99,0.7,0.3",
+        *TINY_SPOTTER, "--adapt-reps", "1", "--thresholds", f"0.99,{default},0.3",
         "--plot-thresholds", str(plot), "--json",
     )  # fmt: skip
     assert code == 0
     fig = json.loads(text)
     assert len(fig["folds"]) == 2
-    assert fig["folds"][0]["model"] == {"threshold": 0.7, "rate_hz": 50.0}
+    # One person per fold's training: too few to choose, the default it is.
+    assert fig["folds"][0]["model"] == {"threshold": default, "rate_hz": 50.0}
     assert fig["personalisation"][0]["people"] == 2
-    _check_sweep(fig, [0.3, 0.7, 0.99], own=0.7)
+    _check_sweep(fig, sorted({0.3, default, 0.99}), own=default)
     assert plot.read_bytes().startswith(b"\x89PNG")
     argv = ["bench", "matcher", "--method", "spotter", "--model", str(out),
             "--samples", "2000", "--json"]  # fmt: skip
@@ -475,3 +486,18 @@ def test_spotter_trains_evaluates_cross_validates_and_benches(
     code, text, _ = _run(capsys, *argv[:-1])
     assert code == 0
     assert "streamed = batch probabilities" in text
+
+
+def test_cross_validation_refuses_a_recording_without_a_person(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A file whose person id is empty cannot be folded: exit 65, saying why."""
+    rec = generate_session(np.random.default_rng(3), Person(), ["up", "left"])
+    path = tmp_path / "anon.csv"
+    path.write_text("# person:\n" + format_recording(rec))
+    code, _, err = _run(
+        capsys, "evaluate", "--method", "paper", "--cv-subjects", "2", str(path),
+        "--generated", "2", "--generated-reps", "1", "--generated-motion-s", "4",
+    )  # fmt: skip
+    assert code == int(ExitCode.DATAERR) == 65
+    assert "anon.csv has no person id" in err

@@ -36,6 +36,7 @@ def negatives(people: int = 3, seconds: float = 20.0) -> tuple[Recording, ...]:
             meta = {
                 "source": "generated-motion",
                 "subject": f"gen-{k}",
+                "person": f"generated:{k}",
                 "name": f"{k}/{kind}",
             }
             out.append(generate_negative(rng, person, kind, seconds, meta=meta))

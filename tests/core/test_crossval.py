@@ -9,15 +9,19 @@ from tests.core import gesture_data
 from wristlinkd.core.crossval import (
     CrossValidation,
     cross_validate,
-    fold_of,
     fold_tests,
     personalise,
     sweep_thresholds,
 )
 from wristlinkd.core.errors import DatasetError
-from wristlinkd.core.methods import TrainingData, train_model
+from wristlinkd.core.methods import (
+    TrainingData,
+    load_recogniser,
+    train_model,
+    with_threshold,
+)
 from wristlinkd.core.recording import Recording
-from wristlinkd.core.scoring import evaluate_results
+from wristlinkd.core.scoring import evaluate_results, stream
 
 PaperCV = tuple[list[Recording], list[Recording], CrossValidation]
 
@@ -46,8 +50,12 @@ def test_every_recording_is_evaluated_once_by_a_model_that_never_saw_it(
     g, n, cv = paper_cv
     assert cv.evaluation.gestures == len(g)
     assert len(cv.results) == len(g) + len(n)
-    assert [s for _, s in cv.folds] == [("gen-0",), ("gen-1",), ("gen-2",)]
-    assert cv.model_for("gen-1") == cv.models[1] != cv.models[0]
+    assert [s for _, s in cv.folds] == [
+        ("generated:0",),
+        ("generated:1",),
+        ("generated:2",),
+    ]
+    assert cv.model_for("generated:1") == cv.models[1] != cv.models[0]
     with pytest.raises(KeyError):
         cv.model_for("nobody")
     minutes = sum(float(r.t_ms[-1] - r.t_ms[0]) for r in n) / 60000.0
@@ -61,7 +69,8 @@ def test_a_sweep_rescores_the_fold_models_and_matches_at_their_threshold(
     g, n, cv = paper_cv
     tests = fold_tests(g, n, 3)
     assert sorted(id(r) for t in tests for r in t) == sorted(id(r) for r in [*g, *n])
-    assert [r.meta["subject"] for r in tests[1] if r.events] == ["gen-1"] * 18
+    assert [r.meta["person"] for r in tests[1] if r.events] == ["generated:1"] * 18
+    assert {r.meta["person"] for r in tests[1]} == {"generated:1"}
     # cv.results are in fold order, each fold's tests in fold_tests' order;
     # a few gestures and the first negative of each fold keep this quick.
     starts = np.cumsum([0, *(len(t) for t in tests)])
@@ -71,11 +80,9 @@ def test_a_sweep_rescores_the_fold_models_and_matches_at_their_threshold(
         [cv.results[starts[f] + i] for f, p in enumerate(picks) for i in p]
     )
     seen: list[tuple[int, int]] = []
+    runs = list(zip(cv.models, some, strict=True))
     sweep = sweep_thresholds(
-        "paper",
-        list(zip(cv.models, some, strict=True)),
-        [0.75, 0.99],
-        progress=lambda d, t, w: seen.append((d, t)),
+        "paper", runs, [0.75, 0.99], progress=lambda d, t, w: seen.append((d, t))
     )
     assert [theta for theta, _ in sweep] == [0.75, 0.99]
     at, hi = dict(sweep)[0.75], dict(sweep)[0.99]
@@ -83,8 +90,19 @@ def test_a_sweep_rescores_the_fold_models_and_matches_at_their_threshold(
     assert at.accuracy == expected.accuracy
     assert at.false_positives_per_min() == expected.false_positives_per_min()
     assert at.confusion.tolist() == expected.confusion.tolist()
-    assert seen[-1] == (2 * 3 * 7,) * 2
+    assert seen[-1] == (3 * 7,) * 2  # every recording traced once
     assert hi.false_negative_rate > at.false_negative_rate
+    # The plain way, re-streaming each retuned model, gives the same figures.
+    plain = evaluate_results(
+        [
+            stream(load_recogniser("paper", with_threshold("paper", m, 0.99)), r)
+            for m, tests in runs
+            for r in tests
+        ]
+    )
+    assert hi.confusion.tolist() == plain.confusion.tolist()
+    assert hi.fp_count == plain.fp_count
+    assert hi.extra == plain.extra
 
 
 def test_too_few_subjects_for_the_folds() -> None:
@@ -95,10 +113,14 @@ def test_too_few_subjects_for_the_folds() -> None:
         )
 
 
-def test_folds_without_subjects_go_by_position() -> None:
-    """Recordings without a subject id are dealt by position."""
-    recs = [Recording(meta={}, data=np.zeros((0, 20))) for _ in range(4)]
-    assert fold_of(recs, 3) == [0, 1, 2, 0]
+def test_recordings_without_a_person_are_refused() -> None:
+    """Cross-validation cannot place a recording without a person id."""
+    g = gesture_data.gestures()
+    nameless = Recording(meta={"name": "n"}, data=g[0].data)
+    with pytest.raises(DatasetError, match="no person id"):
+        cross_validate("paper", g, (nameless,), 3, np.random.default_rng(0))
+    with pytest.raises(DatasetError, match="no person id"):
+        fold_tests(g, (nameless,), 3)
 
 
 def test_personalisation_scores_base_and_adapted_on_the_same_held_out_reps() -> None:

@@ -13,6 +13,9 @@ from wristlinkd.core import methods
 from wristlinkd.core.errors import DatasetError, ModelError, UsageError
 from wristlinkd.core.matcher import TemplateRecogniser
 from wristlinkd.core.methods import (
+    SPOTTER_THRESHOLD,
+    SPOTTER_THRESHOLD_GRID,
+    SPOTTER_THRESHOLD_TOLERANCE,
     THETA_GRID,
     Method,
     TrainingData,
@@ -22,7 +25,6 @@ from wristlinkd.core.methods import (
     method_for,
     method_names,
     resolve,
-    subject_folds,
     train_model,
 )
 from wristlinkd.core.recording import Recording
@@ -206,16 +208,8 @@ def test_with_threshold_changes_only_the_threshold(
     fixed = TemplateSet.from_bytes(paper).with_settings(method="fixed").to_bytes()
     with pytest.raises(ModelError, match="no decision threshold"):
         methods.with_threshold("fixed", fixed, 0.5)
-
-
-def test_subject_folds_are_deterministic_and_numeric() -> None:
-    """Sorted ids (numerically) dealt round-robin; too few subjects: by item."""
-    # 1, 2, 3, 10 -> folds 0, 1, 0, 1
-    assert subject_folds(["10", "2", "2", "1", "3"], 2) == [1, 1, 1, 0, 0]
-    assert subject_folds(["b", "a", "a"], 2) == [1, 0, 0]
-    assert subject_folds(["x", "x", "x"], 2) == [0, 1, 0]
-    with pytest.raises(UsageError):
-        subject_folds(["a"], 1)
+    with pytest.raises(ModelError, match="no decision threshold"):
+        methods.at_threshold("fixed", fixed, [])
 
 
 def test_training_needs_events() -> None:
@@ -238,7 +232,12 @@ def test_theta_with_too_little_data_keeps_the_most_cautious() -> None:
 
 # -- the spotter ----------------------------------------------------------------
 
-TINY_SPOTTER = {"epochs": 1, "copies": 0, "negative_copies": 0, "hidden": 8}
+TINY_SPOTTER: dict[str, float] = {
+    "epochs": 1,
+    "copies": 0,
+    "negative_copies": 0,
+    "hidden": 8,
+}
 
 
 def _spotter_data() -> TrainingData:
@@ -262,7 +261,8 @@ def test_spotter_trains_loads_and_adapts_through_the_registry() -> None:
     trained = train_model("spotter", data, np.random.default_rng(0), TINY_SPOTTER)
     doc = json.loads(trained.model)
     assert doc["method"] == "spotter"
-    assert doc["threshold"] == methods.SPOTTER_THRESHOLD == 0.7
+    assert doc["threshold"] == methods.SPOTTER_THRESHOLD
+    assert "fewer than 3 people" in doc["training"]["threshold_choice"]["rule"]
     assert len(doc["members"]) == 3  # the ensemble by default
     # the source "...-negative" is a hard negative (trained like a gesture file)
     assert doc["training"]["gesture_recordings"] == 3
@@ -273,7 +273,7 @@ def test_spotter_trains_loads_and_adapts_through_the_registry() -> None:
     rec = load_recogniser("spotter", trained.model)
     assert isinstance(rec, Spotter)
     assert rec.labels == ("down", "left", "right", "up")
-    assert rec.threshold == 0.7
+    assert rec.threshold == methods.SPOTTER_THRESHOLD
     assert set(rec.scores()) == set(rec.labels)
     for f in frames(session(np.random.default_rng(3), ["up"])):
         rec.push(f)
@@ -286,13 +286,81 @@ def test_spotter_trains_loads_and_adapts_through_the_registry() -> None:
     assert isinstance(load_recogniser("spotter", adapted.model), Spotter)
 
 
+def _people(n: int, reps: int = 2) -> TrainingData:
+    """Spotter gestures and everyday motion of ``n`` people with person ids."""
+    from tests.core.spotter_gestures import LABELS, idle, session
+
+    rng = np.random.default_rng(21)
+    gestures, negatives = [], []
+    for p in range(n):
+        who = {"person": f"test:{p}", "subject": str(p), "source": "test"}
+        for _ in range(reps):
+            s = session(rng, list(rng.permutation(LABELS)))
+            gestures.append(Recording(who, s.data, s.events))
+        negatives.append(
+            Recording({**who, "source": "test-motion"}, idle(rng, 6.0).data)
+        )
+    return TrainingData(gestures, negatives)
+
+
+def test_the_spotter_threshold_is_chosen_by_cross_validation_by_person() -> None:
+    """With 3+ people training chooses its threshold on held-out people and
+    records the curve; the rule: the highest within tolerance of the best."""
+    data = _people(3)
+    seen: list[str] = []
+    trained = train_model(
+        "spotter", data, np.random.default_rng(0), TINY_SPOTTER,
+        lambda d, t, w: seen.append(w),
+    )  # fmt: skip
+    doc = json.loads(trained.model)
+    choice = doc["training"]["threshold_choice"]
+    assert doc["threshold"] == choice["chosen"]
+    assert "cross-validation by person" in choice["rule"]
+    assert choice["folds"] == 3
+    assert choice["held_out_gestures"] == 3 * 2 * 4  # everyone held out once
+    assert choice["held_out_recordings"] == 3 * 3
+    curve = {row["threshold"]: row["accuracy"] for row in choice["curve"]}
+    assert tuple(curve) == SPOTTER_THRESHOLD_GRID
+    best = max(curve.values())
+    within = [t for t, a in curve.items() if a >= best - SPOTTER_THRESHOLD_TOLERANCE]
+    assert choice["chosen"] == max(within)
+    assert any(w.startswith("choosing the threshold, fold 3/3") for w in seen)
+    assert trained.report[-1].endswith(
+        "cross-validation by person on the training data"
+    )
+    # The same seed with the chosen threshold given: the same networks.
+    given = train_model(
+        "spotter", data, np.random.default_rng(0),
+        {**TINY_SPOTTER, "threshold": choice["chosen"]},
+    )  # fmt: skip
+    again = json.loads(given.model)
+    assert again["members"] == doc["members"]
+    assert again["training"]["threshold_choice"]["rule"] == "given"
+
+
+def test_nested_cross_validation_chooses_on_the_training_folds_only() -> None:
+    """Each fold's model chose its threshold on that fold's training people."""
+    from wristlinkd.core.crossval import cross_validate
+
+    data = _people(6, reps=1)
+    cv = cross_validate(
+        "spotter", data.gestures, data.negatives, 2, np.random.default_rng(0),
+        TINY_SPOTTER,
+    )  # fmt: skip
+    for (_, people), model in zip(cv.folds, cv.models, strict=True):
+        assert len(people) == 3
+        choice = json.loads(model)["training"]["threshold_choice"]
+        assert choice["held_out_gestures"] == 3 * 4  # the other three people's
+        assert choice["held_out_recordings"] == 3 * 2
+
+
 def test_spotter_options_are_checked() -> None:
     """A non-finite or out-of-range option is a usage error; a threshold is kept."""
     settings = methods.spotter_settings({"threshold": 0.9, "negative_weight": 2.0})
     assert settings.threshold == 0.9
     assert settings.negative_weight == 2.0
     # adaptation's options pass through training unused
-    assert methods.spotter_settings({"seed": 3.0}).threshold == 0.7
+    assert methods.spotter_settings({"seed": 3.0}).threshold == SPOTTER_THRESHOLD
     assert methods.spotter_settings({"members": 2.0}).members == 2
     with pytest.raises(UsageError, match="finite"):
         methods.spotter_settings({"epochs": math.inf})

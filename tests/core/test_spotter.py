@@ -365,6 +365,7 @@ def test_no_usable_sample_gives_no_stream() -> None:
     m = _random_model(rng, 2, 2, (4,))
     z = np.zeros((3, 3))
     assert batch_probabilities(m, np.full(3, np.nan), z, z, z) == []
+    assert batch_probabilities(m, np.zeros(0), z[:0], z[:0], z[:0]) == []
 
 
 def test_window_features_of_a_short_stream_are_empty() -> None:

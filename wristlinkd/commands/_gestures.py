@@ -186,7 +186,8 @@ def generated(
     """Return generated gestures (one recording per repetition) and negatives.
 
     The people are drawn from ``seed``; each also records ``motion_s`` of
-    every kind of everyday motion.
+    every kind of everyday motion (folded with that person: person ids are
+    ``generated-seed<seed>:<k>``).
     """
     from wristlinkd.core.forearm import (
         NEGATIVE_KINDS,
@@ -196,7 +197,8 @@ def generated(
     )
 
     rng = np.random.default_rng(seed)
-    out = generate_gestures(rng, people, reps, one_per_recording=True)
+    family = f"generated-seed{seed}"
+    out = generate_gestures(rng, people, reps, one_per_recording=True, family=family)
     neg_rng = np.random.default_rng([seed, 1])
     for k in range(people):
         person = random_person(neg_rng)
@@ -211,6 +213,7 @@ def generated(
                         "name": f"generated/gen-{k}/{kind}",
                         "source": "generated-motion",
                         "subject": f"gen-{k}",
+                        "person": f"{family}:{k}",
                     },
                 )
             )

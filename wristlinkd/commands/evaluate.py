@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING
 
 from wristlinkd.commands._common import emit_json, fail
@@ -33,8 +33,10 @@ detection is a false positive, reported per minute per source.
 Without --templates the starter model shipped for --method is evaluated;
 a --templates file runs with the method that made it (a --method other
 than default must match it).
---cv-subjects K trains --method on the other folds' subjects instead
-(leave-subjects-out; folds deterministic by subject id). --method
+--cv-subjects K trains --method on the other folds' people instead
+(leave-people-out; folds deterministic by person id, gestures and
+negatives of one person always in one fold; a recording without a person
+id is refused). --method
 dtw-baseline runs 1-NN DTW (dtw-python) on pre-cut epochs with the same
 folds. --adapt-reps R measures personalisation: each person's first R
 repetitions of each gesture adapt the base model, the rest are scored with
@@ -69,7 +71,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=0,
         metavar="K",
-        help="leave-subjects-out cross-validation with K folds",
+        help="leave-people-out cross-validation with K folds (by person id)",
     )
     parser.add_argument(
         "--adapt-reps",
@@ -239,7 +241,7 @@ def _plot_sweep(path: str, sweep: _Sweep, title: str) -> None:
 
 
 def _title(method: str, args: argparse.Namespace, accuracy: float) -> str:
-    how = f"{args.cv_subjects}-fold leave-subjects-out" if args.cv_subjects else "model"
+    how = f"{args.cv_subjects}-fold leave-people-out" if args.cv_subjects else "model"
     return f"{method} ({how}): accuracy {100 * accuracy:.1f} %"
 
 
@@ -255,7 +257,7 @@ def run(args: argparse.Namespace) -> int:
                 "give the thresholds to score, e.g. --thresholds 0.5,0.7,0.9",
                 ExitCode.USAGE,
             )
-        with progress_bar("evaluating", not args.json) as progress:
+        with progress_bar("evaluating") as progress:  # on stderr, a terminal only
             data = load_data(args, progress)
             if not data.gestures and not data.negatives:
                 return fail(
@@ -311,6 +313,15 @@ def _dtw(args: argparse.Namespace, data: Data, progress: Progress) -> int:
     return int(ExitCode.OK)
 
 
+def _same_model(model: bytes) -> Callable[[str], bytes]:
+    """Return a base-model lookup that gives everyone ``model``."""
+
+    def base_for(person: str) -> bytes:
+        return model
+
+    return base_for
+
+
 def _stream(
     args: argparse.Namespace,
     data: Data,
@@ -328,7 +339,7 @@ def _stream(
     method = methods.resolve(args.method).name
     rng = np.random.default_rng(args.seed)
     figures: dict[str, object]
-    base_for: dict[str, bytes] = {}
+    base_for: Callable[[str], bytes]
     runs: list[tuple[bytes, Sequence[Recording]]]
     if args.cv_subjects:
         if args.templates:
@@ -346,7 +357,7 @@ def _stream(
         figures = ev.to_json()
         figures["folds"] = [
             {
-                "subjects": list(subjects),
+                "people": list(people),
                 "model": _settings(model),
                 "accuracy": round(f.accuracy, 4),
                 "false_negative_rate": round(f.false_negative_rate, 4),
@@ -354,7 +365,7 @@ def _stream(
                     k: round(v, 3) for k, v in f.false_positives_per_min().items()
                 },
             }
-            for (f, subjects), model in zip(cv.folds, cv.models, strict=True)
+            for (f, people), model in zip(cv.folds, cv.models, strict=True)
         ]
         figures["cv_subjects"] = args.cv_subjects
         runs = list(
@@ -364,10 +375,7 @@ def _stream(
                 strict=True,
             )
         )
-        base_for = {
-            r.meta.get("subject", ""): cv.model_for(r.meta.get("subject", ""))
-            for r in data.gestures
-        }
+        base_for = cv.model_for
     else:
         if args.templates:
             model = read_model(args.templates)
@@ -383,7 +391,7 @@ def _stream(
         ev = evaluate_results(results)
         figures = ev.to_json()
         figures["model"] = args.templates or "(starter)"
-        base_for = {r.meta.get("subject", ""): model for r in data.gestures}
+        base_for = _same_model(model)
         runs = [(model, [*data.gestures, *data.negatives])]
     figures["method"] = method
     text = ev.render()
@@ -396,7 +404,7 @@ def _stream(
         rows = []
         for r in reps:
             p = crossval.personalise(
-                method, base_for.__getitem__, data.gestures, r, dict(options), prog
+                method, base_for, data.gestures, r, dict(options), prog
             )
             rows.append(
                 {

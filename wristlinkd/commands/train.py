@@ -59,6 +59,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print a JSON summary")
 
 
+def _choices(model: bytes) -> dict[str, object]:
+    """Return the decision settings the model file states and how they were chosen."""
+    import json
+
+    doc = json.loads(model)
+    out: dict[str, object] = {
+        "model": {k: doc[k] for k in ("n", "theta", "threshold") if k in doc}
+    }
+    training = doc.get("training", {})
+    for key in ("threshold_choice", "settings_rule"):
+        if key in training:
+            out[key] = training[key]
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     """Train (or adapt) and write the model file."""
     import numpy as np
@@ -68,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         options = parse_options(args.option)
-        with progress_bar("training", not args.json) as progress:
+        with progress_bar("training") as progress:  # on stderr, a terminal only
             data = load_data(args, progress)
             if not data.gestures:
                 return fail(
@@ -111,6 +126,7 @@ def run(args: argparse.Namespace) -> int:
                 "recordings": len(data.gestures),
                 "negatives": len(data.negatives),
                 "report": list(trained.report),
+                **_choices(trained.model),
             }
         )
     else:

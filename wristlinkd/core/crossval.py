@@ -1,18 +1,19 @@
-"""Leave-subjects-out cross-validation and personalisation, by the streaming protocol.
+"""Leave-people-out cross-validation and personalisation, by the streaming protocol.
 
-Folds are by subject, deterministic: the distinct subject ids, sorted
-(numerically when they are numbers), are dealt round-robin into ``k`` folds
-(:func:`wristlinkd.core.methods.subject_folds`). For fold ``f`` the method is
-trained on the gesture recordings (and negatives) of the other folds and
-streamed over fold ``f``'s gesture and negative recordings
-(:mod:`wristlinkd.core.scoring`). Negative sources are folded by *their own*
-subjects the same way (recordings without a subject by their position), so
-every recording is evaluated exactly once, by a model that never saw its
-subject.
+Folds are by person, deterministic, over gestures and negatives together
+(:func:`wristlinkd.core.folds.fold_of`: every recording carries
+``meta["person"]``, unique across sources; a source without people is one
+group). For fold ``f`` the method is trained on the gesture recordings and
+negatives of the other folds and streamed over fold ``f``'s gesture and
+negative recordings (:mod:`wristlinkd.core.scoring`), so every recording is
+evaluated exactly once, by a model that never saw its person: not their
+gestures, not their other recordings. A recording without a person id is
+refused (:class:`~wristlinkd.core.errors.DatasetError`).
 
-A threshold sweep (:func:`sweep_thresholds`) streams the same held-out
-recordings again through each fold's model with only its decision threshold
-changed: the accuracy / false-positive trade-off of one training run.
+A threshold sweep (:func:`sweep_thresholds`) scores the same held-out
+recordings with each fold's model, only its decision threshold changed
+(traced once, every threshold applied to the trace): the accuracy /
+false-positive trade-off of one training run.
 
 Personalisation (the paper's future work): a person's first ``reps``
 repetitions of each gesture adapt the base model
@@ -29,13 +30,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from wristlinkd.core.errors import DatasetError
+from wristlinkd.core.folds import fold_of, person_of, persons
 from wristlinkd.core.methods import (
     Progress,
     TrainingData,
     adapt_model,
+    at_threshold,
     load_recogniser,
     no_progress,
-    subject_folds,
+    prefixed,
     train_model,
     with_threshold,
 )
@@ -55,27 +58,15 @@ __all__ = [
 Options = dict[str, float]
 
 
-def _subject(r: Recording) -> str:
-    return r.meta.get("subject", "")
-
-
-def fold_of(recordings: Sequence[Recording], k: int) -> list[int]:
-    """Return each recording's fold: by subject; no subject -> by position."""
-    subjects = [_subject(r) for r in recordings]
-    if all(subjects):
-        return subject_folds(subjects, k)
-    return [i % k for i in range(len(recordings))]
-
-
 @dataclass(frozen=True)
 class CrossValidation:
     """The pooled evaluation and the per-fold ones.
 
     Attributes:
         evaluation: every fold's results scored together.
-        folds: per fold, its evaluation and its test subjects.
+        folds: per fold, its evaluation and the people whose gestures it tests.
         results: every streamed recording's result.
-        models: per fold, the model trained without that fold's subjects.
+        models: per fold, the model trained without that fold's people.
     """
 
     evaluation: Evaluation
@@ -83,29 +74,40 @@ class CrossValidation:
     results: tuple[StreamResult, ...]
     models: tuple[bytes, ...] = ()
 
-    def model_for(self, subject: str) -> bytes:
-        """Return the model of the fold that held ``subject`` out.
+    def model_for(self, person: str) -> bytes:
+        """Return the model of the fold that held ``person`` out.
 
         Raises:
-            KeyError: for a subject no fold tested.
+            KeyError: for a person no fold tested.
         """
-        for (_, subjects), model in zip(self.folds, self.models, strict=True):
-            if subject in subjects:
+        for (_, people), model in zip(self.folds, self.models, strict=True):
+            if person in people:
                 return model
-        raise KeyError(subject)
+        raise KeyError(person)
 
 
 def fold_tests(
     gestures: Sequence[Recording], negatives: Sequence[Recording], k: int
 ) -> list[list[Recording]]:
-    """Return each fold's held-out recordings: its gestures, then its negatives."""
-    g_fold = fold_of(gestures, k)
-    n_fold = fold_of(negatives, k)
+    """Return each fold's held-out recordings: its gestures, then its negatives.
+
+    Raises:
+        DatasetError: if a recording has no person id.
+    """
+    g_fold, n_fold = _folds(gestures, negatives, k)
     return [
         [r for r, i in zip(gestures, g_fold, strict=True) if i == f]
         + [r for r, i in zip(negatives, n_fold, strict=True) if i == f]
         for f in range(k)
     ]
+
+
+def _folds(
+    gestures: Sequence[Recording], negatives: Sequence[Recording], k: int
+) -> tuple[list[int], list[int]]:
+    """Return the folds of the gestures and of the negatives, dealt together."""
+    both = fold_of([*gestures, *negatives], k)
+    return both[: len(gestures)], both[len(gestures) :]
 
 
 def sweep_thresholds(
@@ -116,29 +118,37 @@ def sweep_thresholds(
 ) -> tuple[tuple[float, Evaluation], ...]:
     """Score each threshold: every run's model, retuned, over its recordings.
 
+    Each run's recordings are traced once
+    (:func:`~wristlinkd.core.methods.at_threshold`: the same results as
+    streaming them through the retuned model, tested) and every threshold
+    is applied to the traces.
+
     Args:
         method: the models' method.
         runs: ``(model, held-out recordings)`` pairs, e.g. a
             cross-validation's fold models with :func:`fold_tests`.
         thresholds: the decision thresholds to score.
-        progress: called after each streamed recording.
+        progress: called after each traced recording.
 
     Raises:
         ModelError: if the method has no threshold, or one is out of range.
     """
-    total = len(thresholds) * sum(len(tests) for _, tests in runs)
-    done = 0
-    out = []
-    for theta in thresholds:
-        results = []
-        for model, tests in runs:
-            recogniser = load_recogniser(method, with_threshold(method, model, theta))
-            for rec in tests:
-                results.append(stream(recogniser, rec))
-                done += 1
-                progress(done, total, f"threshold {theta:g}")
-        out.append((theta, evaluate_results(results)))
-    return tuple(out)
+    for model, _ in runs:
+        for theta in thresholds:
+            with_threshold(method, model, theta)  # refuses a bad one up front
+    total = sum(len(tests) for _, tests in runs)
+    traced = []
+    for i, (model, tests) in enumerate(runs):
+        done = sum(len(t) for _, t in runs[:i])
+
+        def told(d: int, t: int, what: str, done: int = done) -> None:
+            progress(done + d, total, f"threshold sweep: {what}")
+
+        traced.append(at_threshold(method, model, tests, told))
+    return tuple(
+        (theta, evaluate_results([r for at in traced for r in at(theta)]))
+        for theta in thresholds
+    )
 
 
 def cross_validate(
@@ -150,24 +160,24 @@ def cross_validate(
     options: Options | None = None,
     progress: Progress = no_progress,
 ) -> CrossValidation:
-    """Run leave-subjects-out cross-validation of ``method``.
+    """Run leave-people-out cross-validation of ``method``.
 
     Args:
         method: a registered method name.
-        gestures: recordings with labelled events and ``meta["subject"]``.
-        negatives: non-gesture recordings (any sources).
+        gestures: recordings with labelled events and ``meta["person"]``.
+        negatives: non-gesture recordings (any sources, ``meta["person"]``).
         k: number of folds.
         rng: training randomness (one child generator per fold).
         options: method options.
         progress: called after each streamed recording.
 
     Raises:
-        DatasetError: with fewer distinct gesture subjects than folds.
+        DatasetError: if a recording has no person id, or with fewer people
+            with gestures than folds.
     """
-    g_fold = fold_of(gestures, k)
-    n_fold = fold_of(negatives, k)
-    if len({_subject(r) for r in gestures}) < k:
-        raise DatasetError(f"need at least {k} subjects for {k} folds")
+    g_fold, n_fold = _folds(gestures, negatives, k)
+    if len(persons(gestures)) < k:
+        raise DatasetError(f"need at least {k} people with gestures for {k} folds")
     held_out = fold_tests(gestures, negatives, k)
     total = len(gestures) + len(negatives)
     done = 0
@@ -180,7 +190,8 @@ def cross_validate(
             gestures=[r for r, i in zip(gestures, g_fold, strict=True) if i != f],
             negatives=[r for r, i in zip(negatives, n_fold, strict=True) if i != f],
         )
-        model = train_model(method, train, seeds[f], options)
+        training = prefixed(progress, f"fold {f + 1}/{k}, training")
+        model = train_model(method, train, seeds[f], options, training)
         models.append(model.model)
         recogniser = load_recogniser(method, model.model)
         tests = held_out[f]
@@ -189,8 +200,8 @@ def cross_validate(
             results.append(stream(recogniser, rec))
             done += 1
             progress(done, total, f"fold {f + 1}/{k}")
-        subjects = tuple(sorted({_subject(r) for r in tests if r.events}))
-        folds.append((evaluate_results(results), subjects))
+        people = tuple(persons([r for r in tests if r.events]))
+        folds.append((evaluate_results(results), people))
         all_results += results
     return CrossValidation(
         evaluate_results(all_results), tuple(folds), tuple(all_results), tuple(models)
@@ -247,22 +258,23 @@ def personalise(
 
     Args:
         method: the base models' method.
-        base_for: subject -> base model bytes (a cross-user model that never
-            saw that subject, or the starter model).
+        base_for: person -> base model bytes (a cross-user model that never
+            saw that person, or the starter model).
         gestures: every person's gesture recordings.
         reps: repetitions per gesture to adapt with.
         options: adaptation options.
         progress: called after each person.
 
     Raises:
-        DatasetError: if nobody has repetitions left to test on.
+        DatasetError: if nobody has repetitions left to test on, or a
+            recording has no person id.
     """
-    people = sorted({_subject(r) for r in gestures})
+    people = persons(gestures)
     base_results: list[StreamResult] = []
     adapted_results: list[StreamResult] = []
     used = 0
     for i, person in enumerate(people):
-        mine = [r for r in gestures if _subject(r) == person]
+        mine = [r for r in gestures if person_of(r) == person]
         adapt, held = _split_person(mine, reps)
         if not adapt or not held:
             continue

@@ -420,6 +420,7 @@ def generate_gestures(
     labels: Sequence[str] = GESTURE_LABELS,
     rate_hz: float = 50.0,
     one_per_recording: bool = False,
+    family: str = "generated",
 ) -> list[Recording]:
     """Generate a gesture set: per person and label, ``repetitions`` gestures.
 
@@ -432,10 +433,13 @@ def generate_gestures(
         one_per_recording: one recording per repetition (``meta``
             ``repetition`` numbers them, as in GRWD) instead of one recording
             of all repetitions per label.
+        family: the person ids' prefix: person ``k`` is ``<family>:<k>``
+            (give each generated population its own, e.g. by seed, so its
+            people cannot be taken for another's).
 
     Returns:
-        Recordings with ``meta`` ``subject`` (``gen-<k>``), ``source``
-        (``generated``) and ``name``.
+        Recordings with ``meta`` ``subject`` (``gen-<k>``), ``person``
+        (``<family>:<k>``), ``source`` (``generated``) and ``name``.
     """
     out = []
     for k in range(people):
@@ -455,6 +459,7 @@ def generate_gestures(
                         plan,
                         meta={
                             "subject": f"gen-{k}",
+                            "person": f"{family}:{k}",
                             "source": "generated",
                             "name": f"generated/gen-{k}/{label}{suffix}",
                             "repetition": str(rep),

@@ -37,13 +37,15 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from wristlinkd.core.errors import ModelError, UsageError
+from wristlinkd.core.folds import PERSON, training_folds
 from wristlinkd.core.matcher import TemplateRecogniser
 from wristlinkd.core.recogniser import Recogniser
 from wristlinkd.core.recording import Recording
-from wristlinkd.core.scoring import evaluate_results
+from wristlinkd.core.scoring import Evaluation, StreamResult, evaluate_results
 from wristlinkd.core.spotter import Spotter, SpotterModel
 from wristlinkd.core.spotter_training import (
     SpotterSettings,
+    TrainedSpotter,
     adapt_spotter,
     train_spotter,
 )
@@ -57,7 +59,13 @@ from wristlinkd.core.training import (
     correlation_params,
     epoch_params_for,
 )
-from wristlinkd.core.tuning import results_at, score_traces
+from wristlinkd.core.tuning import (
+    AtThreshold,
+    results_at,
+    score_traces,
+    spotter_at_threshold,
+    templates_at_threshold,
+)
 
 __all__ = [
     "DEFAULT",
@@ -66,15 +74,17 @@ __all__ = [
     "TrainedModel",
     "TrainingData",
     "adapt_model",
+    "at_threshold",
     "choose_settings",
+    "choose_spotter_threshold",
     "load_recogniser",
     "method_for",
     "method_names",
     "no_progress",
+    "prefixed",
     "register",
     "resolve",
     "set_default",
-    "subject_folds",
     "train_model",
     "with_threshold",
 ]
@@ -91,13 +101,22 @@ def no_progress(done: int, total: int, what: str) -> None:
     """Ignore progress (the default)."""
 
 
+def prefixed(progress: Progress, what: str) -> Progress:
+    """Return ``progress`` with ``what`` in front of each step's description."""
+
+    def told(done: int, total: int, step: str) -> None:
+        progress(done, total, f"{what}: {step}")
+
+    return told
+
+
 @dataclass(frozen=True)
 class TrainingData:
     """What a method trains on.
 
     Attributes:
         gestures: recordings with labelled gesture events
-            (``meta["subject"]`` says who, for cross-validation).
+            (``meta["person"]`` says who, for cross-validation).
         negatives: recordings of non-gesture motion (no events), for methods
             that tune their rejection; may be empty.
     """
@@ -122,6 +141,7 @@ class TrainedModel:
 TrainFn = Callable[[TrainingData, np.random.Generator, Options, Progress], TrainedModel]
 LoadFn = Callable[[bytes], Recogniser]
 AdaptFn = Callable[[bytes, TrainingData, Options], TrainedModel]
+TraceFn = Callable[[bytes, Sequence[Recording], Progress], AtThreshold]
 
 
 @dataclass(frozen=True)
@@ -137,7 +157,11 @@ class Method:
             ``None`` if the method cannot personalise.
         options: the option names ``train`` understands.
         retune: model bytes, a decision threshold -> the same model with
-            that threshold (``evaluate --thresholds``); or ``None``.
+            that threshold; or ``None``.
+        trace: model bytes, recordings, progress -> threshold -> what
+            streaming them would give at that threshold, computed once
+            (``evaluate --thresholds``, choices inside training); or
+            ``None`` (the method has no threshold to sweep).
     """
 
     name: str
@@ -147,6 +171,7 @@ class Method:
     adapt: AdaptFn | None = None
     options: tuple[str, ...] = ()
     retune: Callable[[bytes, float], bytes] | None = None
+    trace: TraceFn | None = None
 
 
 _METHODS: dict[str, Method] = {}
@@ -295,6 +320,25 @@ def with_threshold(method: str, model: bytes, threshold: float) -> bytes:
         raise ModelError(f"threshold {threshold:g}: {e}") from None
 
 
+def at_threshold(
+    method: str,
+    model: bytes,
+    recordings: Sequence[Recording],
+    progress: Progress = no_progress,
+) -> AtThreshold:
+    """Stream-equivalently trace ``model`` over recordings once; return
+    threshold -> the results streaming would give with that threshold.
+
+    Raises:
+        ModelError: for an unknown method, one without a threshold to
+            sweep, or a file of another method.
+    """
+    m = method_for(method, model)
+    if m.trace is None:
+        raise ModelError(f"method {m.name!r} has no decision threshold to sweep")
+    return m.trace(model, recordings, progress)
+
+
 # -- the template methods ------------------------------------------------------
 
 
@@ -327,34 +371,12 @@ def _train_paper(
 
 def _provenance(data: TrainingData) -> dict[str, str | float | int | bool]:
     sources = sorted({r.meta.get("source", "recording") for r in data.gestures})
-    subjects = {r.meta.get("subject", "") for r in data.gestures}
+    people = {r.meta.get(PERSON, "") for r in data.gestures}
     return {
         "sources": ",".join(sources),
-        "subjects": len(subjects),
+        "subjects": len(people),
         "recordings": len(data.gestures),
     }
-
-
-def subject_folds(subjects: Sequence[str], k: int) -> list[int]:
-    """Return a fold number per item: distinct subjects, sorted, dealt round-robin.
-
-    Subject ids that are integers sort numerically. With fewer distinct
-    subjects than ``k`` the items themselves are dealt round-robin.
-
-    Raises:
-        UsageError: if ``k < 2``.
-    """
-    if k < 2:
-        raise UsageError("need at least 2 folds")
-    distinct = sorted(set(subjects), key=_subject_key)
-    if len(distinct) < k:
-        return [i % k for i in range(len(subjects))]
-    fold_of = {s: i % k for i, s in enumerate(distinct)}
-    return [fold_of[s] for s in subjects]
-
-
-def _subject_key(s: str) -> tuple[int, int, str]:
-    return (0, int(s), "") if s.lstrip("-").isdigit() else (1, 0, s)
 
 
 #: Thresholds tried by :func:`choose_settings`.
@@ -371,9 +393,11 @@ def choose_settings(
     folds: int = 3,
     progress: Progress = no_progress,
 ) -> tuple[int, float, dict[str, float]]:
-    """Choose the window N and theta by cross-validation by subject.
+    """Choose the window N and theta by cross-validation by person.
 
-    The training subjects are split into ``folds`` groups; for each group
+    The training people are split into ``folds`` groups
+    (:func:`wristlinkd.core.folds.training_folds`: gestures and negatives
+    together; one person's own recordings by position); for each group
     and each N of ``n_grid``, templates are built from the other groups and
     the group's gesture and negative recordings are scored at every theta of
     :data:`THETA_GRID` (score traces, :mod:`wristlinkd.core.tuning`). The
@@ -384,16 +408,14 @@ def choose_settings(
     Returns:
         ``(n, theta, utility per "n=..,theta=..")``.
     """
-    g_fold = subject_folds([r.meta.get("subject", "") for r in data.gestures], folds)
-    n_fold = subject_folds(
-        [r.meta.get("subject", "") for r in data.negatives] or [""], folds
-    )
+    both, _ = training_folds([*data.gestures, *data.negatives], folds)
+    g_fold, n_fold = both[: len(data.gestures)], both[len(data.gestures) :]
     utility = {(n, t): 0.0 for n in n_grid for t in THETA_GRID}
     steps = folds * len(n_grid)
     for f in range(folds):
         train = [r for r, k in zip(data.gestures, g_fold, strict=True) if k != f]
         test = [r for r, k in zip(data.gestures, g_fold, strict=True) if k == f]
-        negs = [r for r, k in zip(data.negatives, n_fold, strict=False) if k == f]
+        negs = [r for r, k in zip(data.negatives, n_fold, strict=True) if k == f]
         for i, n in enumerate(n_grid):
             progress(f * len(n_grid) + i, steps, "choosing N and theta")
             params = make_params(n)
@@ -431,8 +453,8 @@ def _train_correlation(
         )
         provenance["settings_rule"] = (
             "N in " + "/".join(str(k) for k in grid) + " and theta chosen by 3-fold "
-            "cross-validation by subject on the training data, maximising "
-            "correct - wrong - false positives"
+            "cross-validation by person on the training data (fewer than 3 people: "
+            "by position), maximising correct - wrong - false positives"
         )
     if not (math.isfinite(theta) and -1.0 <= theta <= 1.0):
         raise UsageError("theta must be in [-1, 1]")
@@ -452,6 +474,7 @@ register(
         adapt=_adapt_templates,
         options=("prior_weight",),
         retune=_retune_templates,
+        trace=templates_at_threshold,
     )
 )
 register(
@@ -464,6 +487,7 @@ register(
         adapt=_adapt_templates,
         options=("n", "theta", "prior_weight"),
         retune=_retune_templates,
+        trace=templates_at_threshold,
     )
 )
 
@@ -471,14 +495,22 @@ register(
 # -- the spotter ---------------------------------------------------------------
 
 #: The spotter's decision threshold (on the ensemble's mean probability)
-#: unless ``threshold`` is given. Chosen on the 5-fold by-subject CV curve of
-#: the 3-member ensemble on GRWD (research pipeline): accuracy 89.2, 89.2,
-#: 88.8, 88.0, 86.2 % at 0.5, 0.6, 0.7, 0.8, 0.9, with GeoTec false positives
-#: 0.049, 0.020, 0.010, 0.000, 0.000 per minute and GRWD's other gestures
-#: 4.9, 3.5, 2.4, 1.8, 1.2 per minute; the rule: the highest threshold within
-#: 0.5 points of the best accuracy. (One network alone needed 0.99 to keep
-#: GeoTec under 0.1 per minute, and lost the gestures that costs.)
+#: when training cannot choose one (``threshold`` not given and fewer than
+#: :data:`SPOTTER_THRESHOLD_FOLDS` people to choose it by cross-validation,
+#: e.g. one person's own recordings). It is what the nested choice
+#: (:func:`choose_spotter_threshold`) picked on all of GRWD's 35 subjects
+#: with GeoTec and BasicMotions, README "Figures":
+#:   wristlinkd train --method spotter $ALL --out spotter.json --json
+#: (docs/figures/train-spotter.json; a test keeps the two equal).
 SPOTTER_THRESHOLD = 0.7
+#: The thresholds the nested choice tries.
+SPOTTER_THRESHOLD_GRID: tuple[float, ...] = (
+    0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95, 0.97, 0.99,
+)  # fmt: skip
+#: Folds (by person) of the nested threshold choice.
+SPOTTER_THRESHOLD_FOLDS = 3
+#: Accuracy the chosen threshold may give up against the best one.
+SPOTTER_THRESHOLD_TOLERANCE = 0.005
 #: Option -> how it sets :class:`SpotterSettings` (counts are rounded).
 _SPOTTER_OPTIONS: dict[str, Callable[[float], dict[str, object]]] = {
     "threshold": lambda v: {"threshold": float(v)},
@@ -512,25 +544,149 @@ def _is_hard(r: Recording) -> bool:
     return r.meta.get("source", "").endswith(HARD_NEGATIVE_SUFFIX)
 
 
+def _fit_spotter(
+    data: TrainingData,
+    rng: np.random.Generator,
+    settings: SpotterSettings,
+    progress: Progress,
+    provenance: Mapping[str, object] | None = None,
+) -> TrainedSpotter:
+    """Train one spotter: hard negatives like gestures, everyday ones weighted."""
+    hard = [r for r in data.negatives if _is_hard(r)]
+    everyday = [r for r in data.negatives if not _is_hard(r)]
+    summary: dict[str, object] = {**_provenance(data), **(provenance or {})}
+    summary["hard_negative_recordings"] = len(hard)
+    return train_spotter(
+        [*data.gestures, *hard], everyday, rng, settings, progress, summary
+    )
+
+
+@dataclass(frozen=True)
+class ThresholdChoice:
+    """A decision threshold chosen by cross-validation by person.
+
+    Attributes:
+        threshold: the chosen one.
+        curve: per threshold tried, the pooled held-out evaluation.
+        folds: how many folds (by person).
+    """
+
+    threshold: float
+    curve: tuple[tuple[float, Evaluation], ...]
+    folds: int
+
+    def to_json(self) -> dict[str, object]:
+        """Return the choice as the model file's provenance records it."""
+        return {
+            "chosen": self.threshold,
+            "rule": f"{self.folds}-fold cross-validation by person on the "
+            "training data only (each fold's spotter trained on the other "
+            "folds, its probability trace streamed once over its held-out "
+            "gestures and negatives, every threshold applied to the trace); "
+            "the highest threshold whose pooled accuracy is within "
+            f"{100 * SPOTTER_THRESHOLD_TOLERANCE:g} points of the best",
+            "folds": self.folds,
+            "held_out_gestures": self.curve[0][1].gestures,
+            "held_out_recordings": self.curve[0][1].recordings,
+            "curve": [
+                {
+                    "threshold": theta,
+                    "accuracy": round(e.accuracy, 4),
+                    "false_negative_rate": round(e.false_negative_rate, 4),
+                    "false_positives_per_min": {
+                        k: round(v, 3) for k, v in e.false_positives_per_min().items()
+                    },
+                }
+                for theta, e in self.curve
+            ],
+        }
+
+
+def choose_spotter_threshold(
+    data: TrainingData,
+    settings: SpotterSettings,
+    rng: np.random.Generator,
+    folds: int = SPOTTER_THRESHOLD_FOLDS,
+    progress: Progress = no_progress,
+) -> ThresholdChoice | None:
+    """Choose the spotter's threshold by cross-validation on the training data.
+
+    The training people are dealt into ``folds`` folds
+    (:func:`wristlinkd.core.folds.training_folds`); per fold a spotter is
+    trained on the others (the same settings, a child generator of ``rng``)
+    and its probability trace computed once over the fold's gestures and
+    negatives (:func:`wristlinkd.core.tuning.spotter_at_threshold`); every
+    threshold of :data:`SPOTTER_THRESHOLD_GRID` is applied to the traces and
+    the held-out results pooled. The choice: the highest threshold whose
+    accuracy is within :data:`SPOTTER_THRESHOLD_TOLERANCE` of the best.
+
+    Returns:
+        The choice, or ``None`` with fewer than ``folds`` people with
+        gestures (or recordings without a person id): nobody to hold out.
+
+    Raises:
+        DatasetError: if a fold's training data holds nothing to train on.
+    """
+    recordings = [*data.gestures, *data.negatives]
+    fold, by_person = training_folds(recordings, folds)
+    if not by_person:
+        return None
+    seeds = rng.spawn(folds)
+    pooled: dict[float, list[StreamResult]] = {t: [] for t in SPOTTER_THRESHOLD_GRID}
+    g_fold, n_fold = fold[: len(data.gestures)], fold[len(data.gestures) :]
+    for f in range(folds):
+        train = TrainingData(
+            [r for r, k in zip(data.gestures, g_fold, strict=True) if k != f],
+            [r for r, k in zip(data.negatives, n_fold, strict=True) if k != f],
+        )
+        held = [r for r, k in zip(recordings, fold, strict=True) if k == f]
+        what = f"choosing the threshold, fold {f + 1}/{folds}"
+        inner = _fit_spotter(train, seeds[f], settings, prefixed(progress, what))
+        at = spotter_at_threshold(inner.model, held, prefixed(progress, what))
+        for theta, results in pooled.items():
+            results += at(theta)
+    curve = tuple((t, evaluate_results(pooled[t])) for t in SPOTTER_THRESHOLD_GRID)
+    best = max(e.accuracy for _, e in curve)
+    chosen = max(
+        t for t, e in curve if e.accuracy >= best - SPOTTER_THRESHOLD_TOLERANCE
+    )
+    return ThresholdChoice(chosen, curve, folds)
+
+
 def _train_spotter(
     data: TrainingData,
     rng: np.random.Generator,
     options: Options,
     progress: Progress,
 ) -> TrainedModel:
-    hard = [r for r in data.negatives if _is_hard(r)]
-    everyday = [r for r in data.negatives if not _is_hard(r)]
-    provenance: dict[str, object] = dict(_provenance(data))
-    provenance["hard_negative_recordings"] = len(hard)
-    out = train_spotter(
-        [*data.gestures, *hard],
-        everyday,
+    settings = spotter_settings(options)
+    choice = None
+    if "threshold" in options:
+        how = "given"
+    else:
+        choice = choose_spotter_threshold(data, settings, rng, progress=progress)
+        how = (
+            f"the default SPOTTER_THRESHOLD: fewer than {SPOTTER_THRESHOLD_FOLDS} "
+            "people to choose it by cross-validation"
+            if choice is None
+            else f"chosen by {SPOTTER_THRESHOLD_FOLDS}-fold cross-validation by "
+            "person on the training data"
+        )
+    if choice is not None:
+        settings = replace(settings, threshold=choice.threshold)
+        record = choice.to_json()
+    else:
+        record = {"chosen": settings.threshold, "rule": how}
+    out = _fit_spotter(
+        data,
         rng,
-        spotter_settings(options),
-        progress,
-        provenance,
+        settings,
+        prefixed(progress, "training"),
+        {"threshold_choice": record},
     )
-    return TrainedModel(out.model, out.report)
+    return TrainedModel(
+        out.model, (*out.report, f"threshold {settings.threshold:g}: {how}")
+    )
 
 
 def _load_spotter(model: bytes) -> Recogniser:
@@ -564,6 +720,7 @@ register(
         adapt=_adapt_spotter,
         options=(*_SPOTTER_OPTIONS, "seed", "adapt_epochs"),
         retune=_retune_spotter,
+        trace=spotter_at_threshold,
     )
 )
 set_default("spotter")

@@ -46,6 +46,7 @@ __all__ = [
     "evaluate_results",
     "motion_end_ms",
     "render_matrix",
+    "result_of",
     "stream",
 ]
 
@@ -105,8 +106,14 @@ def stream(recogniser: Recogniser, recording: Recording) -> StreamResult:
         d = recogniser.push(frame)
         if d is not None:
             detections.append(d)
-    t = recording.t_ms  # not empty: frames() refuses an empty recording
-    duration = float(t.max() - t.min()) / 1000.0
+    return result_of(recording, detections)
+
+
+def result_of(recording: Recording, detections: Sequence[Detection]) -> StreamResult:
+    """Return the result of ``recording`` with these detections (its metadata,
+    duration and motion ends filled in)."""
+    t = recording.t_ms
+    duration = float(t.max() - t.min()) / 1000.0 if len(t) else 0.0
     meta = recording.meta
     return StreamResult(
         name=meta.get("name", ""),

@@ -1,6 +1,7 @@
 """The gesture spotter: a small neural network over a gravity-aligned sliding window.
 
-Method ``spotter`` (issue 10; measured in ``/work/research-scratch/REPORT.md``):
+Method ``spotter`` (issue 10; measured in README "Figures", by the commands
+of ``docs/figures/figures.toml``):
 
 1. **Signals, tolerant of how the band is worn.** From each frame the
    gravity reaction ``up = acc - lin`` (watch frame) gives the minimal
@@ -443,22 +444,21 @@ def _forward(model: SpotterModel, x: F64) -> F64:
     return total / len(model.members)
 
 
-def _stream_rows(t_ms: F64, max_gap_ms: float) -> list[F64]:
-    """Split kept sample indices into streams (as :class:`Spotter` does)."""
-    keep: list[int] = []
-    streams: list[F64] = []
-    last = -math.inf
-    for i, t in enumerate(t_ms):
-        if not t > last:
-            continue
-        if keep and t - last > max_gap_ms:
-            streams.append(np.asarray(keep, dtype=np.float64))
-            keep = []
-        keep.append(i)
-        last = t
-    if keep:
-        streams.append(np.asarray(keep, dtype=np.float64))
-    return streams
+def _stream_rows(t_ms: F64, max_gap_ms: float) -> list[NDArray[np.int64]]:
+    """Split kept sample indices into streams (as :class:`Spotter` does).
+
+    A sample is kept when its time exceeds every earlier time (the last kept
+    one is the running maximum); a step over ``max_gap_ms`` between kept
+    samples starts a new stream.
+    """
+    if len(t_ms) == 0:
+        return []
+    before = np.fmax.accumulate(np.concatenate([[-np.inf], t_ms[:-1]]))
+    kept = np.flatnonzero(t_ms > before)
+    if len(kept) == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(t_ms[kept]) > max_gap_ms) + 1
+    return np.split(kept, breaks)
 
 
 def resample_streams(
@@ -472,8 +472,7 @@ def resample_streams(
     """
     out = []
     period_ms = 1000.0 / rate_hz
-    for idx_f in _stream_rows(t_ms, max_gap_ms):
-        idx = idx_f.astype(np.int64)
+    for idx in _stream_rows(t_ms, max_gap_ms):
         t = t_ms[idx]
         n = math.floor((t[-1] - t[0]) / period_ms + 1e-9) + 1
         ticks = t[0] + np.arange(n) * period_ms

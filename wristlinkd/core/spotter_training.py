@@ -203,9 +203,10 @@ def _gravity_from_quaternions(q: F64) -> F64:
     """Return the gravity reaction in the watch frame for watch->earth quaternions."""
     q = q / np.linalg.norm(q, axis=1, keepdims=True)
     w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    return GRAVITY_M_S2 * np.stack(
+    up = np.stack(
         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1
     )
+    return np.asarray(GRAVITY_M_S2 * up, dtype=np.float64)
 
 
 def recording_arrays(rec: Recording) -> tuple[F64, F64, F64, F64]:

@@ -1,19 +1,27 @@
-"""Fast what-if evaluation of a template set: score traces, then any theta.
+"""Fast what-if evaluation: compute each recording's trace once, then any threshold.
 
 Streaming every recording once per candidate threshold would be slow, so
-tuning computes each recording's score trace once by batch recomputation
-(:func:`wristlinkd.core.matcher.batch_scores`, the same numbers the
-incremental matcher produces on the same resampled segments) and replays
-the decision rule (:func:`wristlinkd.core.matcher.decide_trace`) for each
-theta. The result per theta is the same
-:class:`~wristlinkd.core.scoring.StreamResult` list streaming would give, so
+threshold sweeps and the choices made inside training compute each
+recording's trace once and replay only the decision rule per threshold:
+
+* a template set: the score trace by batch recomputation
+  (:func:`wristlinkd.core.matcher.batch_scores`, the same numbers the
+  incremental matcher produces on the same resampled segments), decided by
+  :func:`wristlinkd.core.matcher.decide_trace`;
+* a spotter: the probability trace per stream
+  (:func:`wristlinkd.core.spotter.batch_probabilities`, the batch twin of
+  the streaming spotter), decided by :func:`wristlinkd.core.spotter.decide`
+  with the model's threshold replaced.
+
+The result per threshold is the same :class:`~wristlinkd.core.scoring.StreamResult`
+list streaming would give (tested), so
 :func:`~wristlinkd.core.scoring.evaluate_results` scores it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,14 +30,33 @@ from wristlinkd.core.matcher import STD_FLOOR, batch_scores, decide_trace
 from wristlinkd.core.recogniser import Detection
 from wristlinkd.core.recording import Recording
 from wristlinkd.core.resample import resample, signal_matrix
-from wristlinkd.core.scoring import StreamResult, motion_end_ms
+from wristlinkd.core.scoring import StreamResult, result_of
 from wristlinkd.core.signals import Signal
+from wristlinkd.core.spotter import SpotterModel, batch_probabilities, decide
+from wristlinkd.core.spotter_training import recording_arrays
 from wristlinkd.core.templates import TemplateSet
 
-__all__ = ["ScoreTrace", "results_at", "score_traces"]
+__all__ = [
+    "AtThreshold",
+    "ScoreTrace",
+    "results_at",
+    "score_traces",
+    "spotter_at_threshold",
+    "templates_at_threshold",
+]
 
 _ALL = tuple(Signal)
 _GYRO = {Signal.GX, Signal.GY, Signal.GZ}
+F64 = NDArray[np.float64]
+
+#: A threshold -> what streaming the traced recordings would give at it.
+AtThreshold = Callable[[float], list[StreamResult]]
+#: Told after each traced recording: ``(done, total, what)``.
+_Progress = Callable[[int, int, str], None]
+
+
+def _quiet(done: int, total: int, what: str) -> None:
+    """Ignore progress."""
 
 
 @dataclass(frozen=True)
@@ -42,17 +69,19 @@ class ScoreTrace:
     """
 
     result: StreamResult
-    segments: tuple[tuple[NDArray[np.float64], NDArray[np.float64]], ...]
+    segments: tuple[tuple[F64, F64], ...]
 
 
-def score_traces(ts: TemplateSet, recordings: Sequence[Recording]) -> list[ScoreTrace]:
+def score_traces(
+    ts: TemplateSet, recordings: Sequence[Recording], progress: _Progress = _quiet
+) -> list[ScoreTrace]:
     """Return the score trace of every recording under a template set."""
     columns = [_ALL.index(s) for s in ts.signals]
     floor = np.array([STD_FLOOR[s] for s in ts.signals])
+    gyro_cols = [j for j, s in enumerate(ts.signals) if s in _GYRO]
     out = []
-    for rec in recordings:
+    for i, rec in enumerate(recordings):
         t_ms, x = signal_matrix(rec)
-        gyro_cols = [i for i, s in enumerate(ts.signals) if s in _GYRO]
         xs = x[:, columns]
         has_gyro = not np.isnan(xs[:, gyro_cols]).any() if gyro_cols else True
         available = np.array([has_gyro or s not in _GYRO for s in ts.signals])
@@ -62,18 +91,8 @@ def score_traces(ts: TemplateSet, recordings: Sequence[Recording]) -> list[Score
             segs.append(
                 (seg.t_ms, batch_scores(data, ts.templates, ts.sstar, floor, available))
             )
-        t = rec.t_ms
-        meta = rec.meta
-        result = StreamResult(
-            name=meta.get("name", ""),
-            source=meta.get("source", "recording"),
-            subject=meta.get("subject", ""),
-            events=rec.events,
-            detections=(),
-            duration_s=float(t.max() - t.min()) / 1000.0 if len(t) else 0.0,
-            motion_end_ms=tuple(motion_end_ms(rec, e) for e in rec.events),
-        )
-        out.append(ScoreTrace(result, tuple(segs)))
+        out.append(ScoreTrace(result_of(rec, ()), tuple(segs)))
+        progress(i + 1, len(recordings), "score traces")
     return out
 
 
@@ -90,16 +109,69 @@ def results_at(
         for t_grid, scores in tr.segments:
             for k, g in decide_trace(scores, theta, latency_samples):
                 dets.append(Detection(labels[g], float(scores[k, g]), float(t_grid[k])))
-        r = tr.result
-        out.append(
-            StreamResult(
-                r.name,
-                r.source,
-                r.subject,
-                r.events,
-                tuple(dets),
-                r.duration_s,
-                r.motion_end_ms,
-            )
-        )
+        out.append(replace(tr.result, detections=tuple(dets)))
     return out
+
+
+def templates_at_threshold(
+    model: bytes, recordings: Sequence[Recording], progress: _Progress = _quiet
+) -> AtThreshold:
+    """Trace a template model over recordings once; return theta -> results.
+
+    Raises:
+        ModelError: if ``model`` is not a template file.
+    """
+    ts = TemplateSet.from_bytes(model)
+    traces = score_traces(ts, recordings, progress)
+    latency = round(ts.latency_s * ts.rate_hz)
+
+    def at(theta: float) -> list[StreamResult]:
+        return results_at(traces, ts.labels, theta, latency)
+
+    return at
+
+
+def _probability_streams(
+    model: SpotterModel, rec: Recording
+) -> list[tuple[F64, F64, F64]]:
+    """Return the spotter's per-stream evaluations of a recording, as it streams.
+
+    The frames the online spotter ignores (no gyroscope, a non-finite value)
+    are left out first, exactly as it ignores them.
+    """
+    if not rec.has("gx", "gy", "gz"):
+        return []
+    t, acc, lin, gyro = recording_arrays(rec)
+    ok = np.isfinite(t) & np.isfinite(np.hstack([acc, lin, gyro])).all(axis=1)
+    return batch_probabilities(model, t[ok], acc[ok], lin[ok], gyro[ok])
+
+
+def spotter_at_threshold(
+    model: bytes, recordings: Sequence[Recording], progress: _Progress = _quiet
+) -> AtThreshold:
+    """Trace a spotter over recordings once; return threshold -> results.
+
+    Raises:
+        ModelError: if ``model`` is not a spotter file.
+        DatasetError: if a recording with gyroscope rates has no linear
+            acceleration or quaternion.
+    """
+    m = SpotterModel.from_bytes(model)
+    traced = []
+    for i, rec in enumerate(recordings):
+        traced.append((result_of(rec, ()), _probability_streams(m, rec)))
+        progress(i + 1, len(recordings), "probability traces")
+
+    def at(threshold: float) -> list[StreamResult]:
+        tuned = replace(m, threshold=threshold)
+        out = []
+        for blank, streams in traced:
+            dets = [
+                Detection(tuned.labels[k], p, t)
+                for times, probs, posture in streams
+                for t, k, p in decide(tuned, times, probs, posture)
+            ]
+            out.append(replace(blank, detections=tuple(dets)))
+        return out
+
+    return at

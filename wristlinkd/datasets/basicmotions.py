@@ -9,8 +9,12 @@ with gravity already removed (no channel carries a 1 g offset), channels
 4-6 angular rate in rad/s, in the watch frame. Orientation is the gyroscope
 integrated from a face-up start, and the raw acceleration is rebuilt as the
 given (linear) acceleration plus the gravity reaction in that orientation.
-Every case is one recording with no events (``source = "basicmotions"``);
-there are no subject ids.
+Every case is one recording with no events (``source = "basicmotions"``).
+The files carry no subject ids (four students, unnamed; it is not stated
+whether the TRAIN / TEST split separates them), so no case can be told
+apart by person: the whole source, both files, is one person-group
+(``person = "basicmotions:all"``) and cross-validation never splits it
+between training and test.
 """
 
 from __future__ import annotations
@@ -32,6 +36,8 @@ from wristlinkd.core.rotation import (
 __all__ = ["parse_ts", "read_basicmotions"]
 
 _RATE_HZ = 10.0
+#: The one person-group of the whole source (module docstring).
+PERSON = "basicmotions:all"
 
 
 def parse_ts(text: str) -> list[tuple[NDArray[np.float64], str]]:
@@ -122,6 +128,7 @@ def read_basicmotions(path: str | Path) -> Iterator[Recording]:
                 "name": f"basicmotions/{p.stem}/{k}/{label}",
                 "source": "basicmotions",
                 "subject": "",
+                "person": PERSON,
                 "activity": label,
                 "device": "smartwatch (UEA BasicMotions), 10 Hz",
             },

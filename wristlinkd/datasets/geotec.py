@@ -9,7 +9,8 @@ Assumptions: acceleration in m/s2 with gravity, angular rate in rad/s, in
 the Android device frame (the watch frame of :mod:`wristlinkd.core.signals`);
 timestamps in ms. The watch sent no orientation, so it is fused here the way
 the daemon fuses a watch without a quaternion (:mod:`._fusion`). Every
-execution is one recording with no events (``source = "geotec"``).
+execution is one recording with no events (``source = "geotec"``, person
+``geotec:<subject number>``).
 """
 
 from __future__ import annotations
@@ -77,6 +78,7 @@ def read_geotec(
                 "name": f"geotec/s{subject:02d}/{k}",
                 "source": "geotec",
                 "subject": f"s{subject:02d}",
+                "person": f"geotec:{subject}",
                 "device": "smartwatch (GeoTec HAR dataset)",
             },
         )

@@ -1,7 +1,7 @@
 """GRWD (Gyronics forearm band, MPU-6050) npz -> recordings in SI, watch frame.
 
-What the reader assumes (GRWD documents none of its units or axes; see
-``/work/shared/datasets/grwd/README.md``), checked against the data:
+What the reader assumes (GRWD documents none of its units or axes; the
+notes that come with the data set say what was observed), checked against the data:
 
 * **Rows kept**: ``row_flag`` bits 1 (off the main timestamp run), 2
   (non-whole-degree angles: corrupted line) and 8 (all-zero init row) are
@@ -30,7 +30,8 @@ Labels: swipe_up/down/left/right -> ``up``/``down``/``left``/``right``,
 circle_clk / circle_cclk -> ``circle_cw`` / ``circle_ccw``; each becomes
 one event spanning its recording's main segment (the gesture is somewhere
 inside, with idle time around it). twist_right, p_shape, s_shape and v_shape
-have no event: negatives with ``source = "grwd-negative"``.
+have no event: negatives with ``source = "grwd-negative"``. Every recording's
+person id is ``grwd:<subject>``, gestures and negatives alike.
 """
 
 from __future__ import annotations
@@ -179,6 +180,7 @@ def read_grwd(
                 "name": f"grwd/s{subject}/{name}/{k}",
                 "source": "grwd" if label is not None else "grwd-negative",
                 "subject": str(subject),
+                "person": f"grwd:{subject}",
                 "device": "GRWD forearm band (MPU-6050), read as a left-wrist watch",
                 "repetition": str(k),
                 "gesture": name,

@@ -58,7 +58,9 @@ def read_recording(path: str | Path) -> Recording:
 
     ``meta`` gains ``name`` (the file name) and ``source`` (``recording``)
     unless the file sets them; ``subject`` defaults to the file's ``subject``
-    metadata or its stem.
+    metadata or its stem, and ``person`` (who, for cross-validation) to
+    ``recording:<subject>``: files of the same subject are one person, and
+    no id can collide with a dataset's.
 
     Raises:
         DatasetError: unreadable, malformed, or impossible to fuse.
@@ -73,6 +75,7 @@ def read_recording(path: str | Path) -> Recording:
     except DatasetError as e:
         raise DatasetError(f"{p}: {e}") from None
     meta = {"name": p.name, "source": "recording", "subject": p.stem, **rec.meta}
+    meta.setdefault("person", f"recording:{meta['subject']}")
     rec = Recording(meta=meta, data=rec.data, events=rec.events)
     if len(rec.data) == 0:
         raise DatasetError(f"{p}: no samples")

@@ -8,7 +8,7 @@ does that. Messages are pymavlink message objects of the ``ardupilotmega``
 dialect (a superset of ``common``), which the peer packs with its codec.
 
 What each flavour does, and where the figures come from
-(``/work/shared/FIRMWARE-NOTES.md``, ArduPilot's ``GCS_MAVLink_Copter.cpp``,
+(FIRMWARE-NOTES.md, ArduPilot's ``GCS_MAVLink_Copter.cpp``,
 ``mode_guided.cpp``, ``mode_flip.cpp`` and PX4's commander/mavlink modules):
 
 ArduCopter (:class:`ArduCopter`)
