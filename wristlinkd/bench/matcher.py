@@ -4,10 +4,17 @@ Measured in the same run on the same generated stream:
 
 * ``incremental_us_per_sample``: :class:`wristlinkd.core.matcher.Matcher`
   per grid sample (ring buffer, running sums, one batched dot product);
-* ``naive_us_per_sample``: a straightforward recomputation per grid sample,
-  ``numpy.corrcoef`` of every (gesture, signal) window with its template,
-  averaged over S*, then the same decision;
-* ``ratio``: naive / incremental (the goal is >= 30);
+* ``vectorised_us_per_sample``: the fair baseline, a straightforward
+  vectorised recomputation of the same scores per grid sample: centre the
+  last N samples, one ``einsum`` with the centred unit-norm templates, the
+  same variance floor and S* weights, then the same decision;
+  ``vectorised_ratio`` is vectorised / incremental, and
+  ``max_score_difference`` (over ``scores_compared``) says the two give the
+  same scores;
+* ``naive_us_per_sample``: the per-pair baseline, ``numpy.corrcoef`` of every
+  (gesture, signal) window with its template in a Python loop, averaged over
+  S*, then the same decision (it mostly measures numpy's call overhead);
+  ``ratio`` is naive / incremental;
 * ``recogniser_us_per_input_sample``: the whole
   :class:`~wristlinkd.core.matcher.TemplateRecogniser` (frame -> resampling
   -> matcher) fed a 100 Hz watch stream, and from it
@@ -33,7 +40,12 @@ from collections.abc import Mapping
 import numpy as np
 
 from wristlinkd.core.forearm import GESTURE_LABELS, Person, generate_session
-from wristlinkd.core.matcher import STD_FLOOR, Matcher, TemplateRecogniser
+from wristlinkd.core.matcher import (
+    STD_FLOOR,
+    Matcher,
+    TemplateRecogniser,
+    normalise_templates,
+)
 from wristlinkd.core.methods import resolve
 from wristlinkd.core.recording import Recording
 from wristlinkd.core.resample import resample, signal_matrix
@@ -44,7 +56,7 @@ from wristlinkd.datasets.models import read_model, starter_model
 
 __all__ = ["HELP", "add_arguments", "render", "run"]
 
-HELP = "per-sample cost of the incremental matcher vs a naive recomputation"
+HELP = "per-sample cost of the incremental matcher vs same-run recomputations"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -88,6 +100,35 @@ def _naive(
     return time.perf_counter() - start, rho
 
 
+def _vectorised(
+    x: np.ndarray,
+    templates: np.ndarray,
+    sstar: np.ndarray,
+    floor: np.ndarray,
+    theta: float,
+) -> tuple[float, np.ndarray]:
+    """Return (seconds, scores per sample ``(T, G)``) recomputed per window.
+
+    What a good engineer writes without the incremental design: per sample,
+    centre the window and take every (gesture, signal) dot product with one
+    ``einsum`` against the centred unit-norm templates.
+    """
+    g, _, n = templates.shape
+    that = normalise_templates(templates)  # (G, S, N)
+    w = sstar / np.maximum(sstar.sum(axis=1, keepdims=True), 1)  # (G, S)
+    var_floor = n * floor**2
+    scores = np.full((len(x), g), np.nan)
+    start = time.perf_counter()
+    for k in range(n - 1, len(x)):
+        window = x[k - n + 1 : k + 1]  # (N, S)
+        centred = window - window.mean(axis=0)
+        var = np.maximum(np.einsum("ns,ns->s", centred, centred), var_floor)
+        rho = np.einsum("ns,gsn->gs", centred, that) / np.sqrt(var)
+        scores[k] = (rho * w).sum(axis=1)
+        _ = scores[k].argmax() if scores[k].max() >= theta else -1
+    return time.perf_counter() - start, scores
+
+
 def run(args: argparse.Namespace) -> Mapping[str, object]:
     """Measure and return the figures."""
     method = resolve(args.method).name
@@ -108,10 +149,20 @@ def run(args: argparse.Namespace) -> Mapping[str, object]:
     floor = np.array([STD_FLOOR[s] for s in ts.signals])
     # theta above 1: never detect, so every sample pays the full match.
     m = Matcher(ts.templates, ts.sstar, 2.0, 0, floor)
+    inc_scores = np.full((len(stream), len(ts.labels)), np.nan)
     start = time.perf_counter()
     for row in stream:
         m.push(row)
     incremental_s = time.perf_counter() - start
+    # The same stream again, keeping every sample's scores to compare.
+    m.reset()
+    for k, row in enumerate(stream):
+        m.push(row)
+        if m.ready:
+            inc_scores[k] = m.scores
+    vec_s, vec_scores = _vectorised(stream, ts.templates, ts.sstar, floor, 2.0)
+    full = slice(ts.n - 1, None)
+    score_diff = float(np.abs(inc_scores[full] - vec_scores[full]).max())
     naive_x = stream[: max(args.naive_samples, ts.n + 1)]
     naive_s, naive_rho = _naive(naive_x, ts.templates, ts.sstar, 2.0)
     # Compare each correlation whose window is louder than the noise floor
@@ -129,6 +180,7 @@ def run(args: argparse.Namespace) -> Mapping[str, object]:
             d = np.abs(check.rho.T[use] - naive_rho[k][use])
             diff, compared = max(diff, float(d.max())), compared + int(use.sum())
     inc_us = incremental_s / len(stream) * 1e6
+    vec_us = vec_s / (len(stream) - ts.n + 1) * 1e6
     naive_us = naive_s / (len(naive_x) - ts.n + 1) * 1e6
     # The whole recogniser on the 100 Hz frames (including resampling).
     frames = list(rec.frames())
@@ -148,6 +200,10 @@ def run(args: argparse.Namespace) -> Mapping[str, object]:
         "n": ts.n,
         "rate_hz": ts.rate_hz,
         "incremental_us_per_sample": round(inc_us, 2),
+        "vectorised_us_per_sample": round(vec_us, 2),
+        "vectorised_ratio": round(vec_us / inc_us, 2),
+        "max_score_difference": score_diff,
+        "scores_compared": int(np.isfinite(vec_scores[full]).sum()),
         "naive_us_per_sample": round(naive_us, 2),
         "ratio": round(naive_us / inc_us, 1),
         "max_rho_difference": diff,
@@ -221,9 +277,12 @@ def render(figures: Mapping[str, object]) -> str:
         f"matcher ({f['method']}: {f['gestures']} gestures x {f['signals']} signals, "
         f"N = {f['n']} at {f['rate_hz']:g} Hz)",
         f"  incremental  {f['incremental_us_per_sample']} us per sample",
-        f"  naive        {f['naive_us_per_sample']} us per sample (corrcoef/window)",
-        f"  ratio        {f['ratio']}x  (correlations agree to "
-        f"{f['max_rho_difference']:.1e} over {f['rho_compared']} values)",
+        f"  vectorised   {f['vectorised_us_per_sample']} us per sample (centre + "
+        f"einsum per window): {f['vectorised_ratio']}x the incremental; scores "
+        f"agree to {f['max_score_difference']:.1e} over {f['scores_compared']}",
+        f"  naive        {f['naive_us_per_sample']} us per sample (corrcoef per "
+        f"pair): {f['ratio']}x; correlations agree to "
+        f"{f['max_rho_difference']:.1e} over {f['rho_compared']} values",
         f"  recogniser   {f['recogniser_us_per_input_sample']} us per 100 Hz input "
         f"sample -> {f['streams_at_100hz_per_core']} streams at 100 Hz per core",
     ]
