@@ -68,7 +68,11 @@ async def test_samples_stop_with_the_socket_open(rig: Rig, ws: WsFaultProxy) -> 
     async with rig.pilot(ws.url) as pilot:
         r = await watch_fault(rig, pilot, ws, WatchFaultPlan("ws stop", loss="stop"))
     assert_held_once(r, r.hold_s, r.stale)
-    assert r.spurious_holds == 0 or r.degraded_setpoints > 0
+    # Before the loss the link is healthy (no faults): setpoints stream at the
+    # configured 20 Hz (at least half of the ~38 due in the 1.9 s measured),
+    # and not one of them is a hold.
+    assert r.degraded_setpoints >= 0.5 * 1.9 / SETPOINT_PERIOD_S, r
+    assert r.spurious_holds == 0, r
     assert r.recovered_state == "hovering"  # back, but re-engaging is the pilot's
     assert r.rejected == {}
 
