@@ -131,13 +131,17 @@ def test_bad_placeholders_say_which(placeholder: str) -> None:
 
 def test_blocks_render_from_their_templates(tmp_path: Path) -> None:
     """Only the text between the markers is replaced; the rest stays."""
-    (tmp_path / "t.md").write_text("accuracy {{cv.accuracy|pct:.1f}} %\n{{commands}}\n")
+    (tmp_path / "t.md").write_text(
+        "accuracy {{cv.accuracy|pct:.1f}} %\n{{commands}}\n{{provenance}}\n"
+    )
     spec = {"figure": {"cv": {"command": "evaluate --json"}}}
     readme = "intro\n<!-- figures: t.md -->\nold\n<!-- end figures -->\noutro\n"
     out = figures.render_readme(readme, RECORDS, spec, tmp_path)
     assert out == (
         "intro\n<!-- figures: t.md -->\naccuracy 90.0 %\n"
         "wristlinkd evaluate --json  # -> docs/figures/cv.json\n"
+        "| figure | commit | measured (UTC) | minutes |\n|---|---|---|---|\n"
+        "| `cv` | abc | 2025-01-01T00:00:00Z | 1 |\n"
         "<!-- end figures -->\noutro\n"
     )
 

@@ -3,60 +3,30 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, cast
 
 import numpy as np
 import pytest
 
+from tests.datasets.files import (
+    COL,
+    cols as _cols,
+    grwd_arrays,
+    save_npz,
+    write_geotec,
+)
 from wristlinkd.core.errors import DatasetError
 from wristlinkd.core.forearm import Person, generate_negative, generate_session
 from wristlinkd.core.recording import (
-    COLUMNS,
     GestureEvent,
     Recording,
     format_recording,
 )
-from wristlinkd.core.rotation import euler_from_matrices, matrices_from_quaternions
 from wristlinkd.core.signals import GRAVITY_M_S2
 from wristlinkd.datasets.basicmotions import parse_ts, read_basicmotions
 from wristlinkd.datasets.geotec import read_geotec
 from wristlinkd.datasets.grwd import read_grwd
 from wristlinkd.datasets.recordings import complete, read_recording
 from wristlinkd.datasets.selection import parse_subjects
-
-COL = {c: i for i, c in enumerate(COLUMNS)}
-M = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # watch = M band
-NAMES = [
-    "swipe_up", "swipe_down", "swipe_left", "swipe_right", "circle_clk",
-    "circle_cclk", "twist_right", "p_shape", "s_shape", "v_shape",
-]  # fmt: skip
-
-
-def _cols(data: np.ndarray, *names: str) -> np.ndarray:
-    return data[:, [COL[n] for n in names]]
-
-
-def _to_grwd(rec: Recording) -> dict[str, np.ndarray]:
-    """Write a generated (watch-frame) recording the way the GRWD band would."""
-    acc = _cols(rec.data, "ax", "ay", "az") @ M  # band = M^T watch
-    gyro = _cols(rec.data, "gx", "gy", "gz") @ M
-    r_band = matrices_from_quaternions(_cols(rec.data, "qw", "qx", "qy", "qz")) @ M
-    ang = np.degrees(euler_from_matrices(r_band))
-    ang[:, 2] %= 360.0
-    t = np.round(rec.t_ms).astype(np.int64)
-    return {
-        "Ax": np.round(acc[:, 0] / GRAVITY_M_S2 * 16384).astype(np.int16),
-        "Ay": np.round(acc[:, 1] / GRAVITY_M_S2 * 16384).astype(np.int16),
-        "Az": np.round(acc[:, 2] / GRAVITY_M_S2 * 16384).astype(np.int16),
-        "Gx": np.round(np.degrees(gyro[:, 0]) * 131).astype(np.int16),
-        "Gy": np.round(np.degrees(gyro[:, 1]) * 131).astype(np.int16),
-        "Gz": np.round(np.degrees(gyro[:, 2]) * 131).astype(np.int16),
-        "Roll": (np.round(ang[:, 0]) * 1000).astype(np.int32),
-        "Pitch": (np.round(ang[:, 1]) * 1000).astype(np.int32),
-        "Yaw": (np.round(ang[:, 2]) * 1000).astype(np.int32),
-        "dt": np.diff(t, prepend=t[0]).astype(np.int32),
-        "t0": np.array([t[0]]),
-    }
 
 
 @pytest.fixture(scope="module")
@@ -67,20 +37,11 @@ def grwd_file(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[Reco
         generate_session(np.random.default_rng(2), Person(), ["left"]),
         generate_negative(np.random.default_rng(3), Person(), "idle", 4.0),
     ]
-    parts = [_to_grwd(r) for r in recs]
-    flags = [np.zeros(len(p["Ax"]), np.uint8) for p in parts]
-    flags[0][3] = 2  # corrupted angles: dropped
-    flags[0][-5:] = 4  # not the main segment: dropped
-    arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0] if k != "t0"}
-    arrays["row_flag"] = np.concatenate(flags)
-    arrays["offsets"] = np.cumsum([0] + [len(p["Ax"]) for p in parts]).astype(np.int64)
-    arrays["t0"] = np.concatenate([p["t0"] - p["dt"][0] for p in parts])
-    arrays["subject"] = np.array([3, 12, 12], np.int16)
-    arrays["gesture_id"] = np.array([0, 2, 6], np.int8)
-    arrays["gesture_names"] = np.array(NAMES)
-    path = tmp_path_factory.mktemp("grwd") / "grwd.npz"
-    np.savez(path, **cast("dict[str, Any]", arrays))
-    return path, recs
+    arrays = grwd_arrays(recs, [3, 12, 12], [0, 2, 6])
+    arrays["row_flag"][3] = 2  # corrupted angles: dropped
+    first_end = len(recs[0].data)
+    arrays["row_flag"][first_end - 5 : first_end] = 4  # not the main segment
+    return save_npz(tmp_path_factory.mktemp("grwd") / "grwd.npz", arrays), recs
 
 
 def test_grwd_round_trip_units_axes_and_labels(
@@ -91,6 +52,7 @@ def test_grwd_round_trip_units_axes_and_labels(
     out = list(read_grwd(path))
     assert [r.meta["source"] for r in out] == ["grwd", "grwd", "grwd-negative"]
     assert [r.meta["subject"] for r in out] == ["3", "12", "12"]
+    assert [r.meta["person"] for r in out] == ["grwd:3", "grwd:12", "grwd:12"]
     assert out[0].events[0].label == "up"
     assert out[1].events[0].label == "left"
     assert out[2].events == ()
@@ -138,37 +100,20 @@ def test_grwd_bad_files(tmp_path: Path) -> None:
 
 def test_grwd_recording_without_enough_rows_is_skipped(tmp_path: Path) -> None:
     """A recording whose rows are all flagged yields nothing."""
-    part = _to_grwd(generate_session(np.random.default_rng(1), Person(), ["up"]))
-    arrays = {k: v for k, v in part.items() if k != "t0"}
-    arrays.update(
-        row_flag=np.full(len(part["Ax"]), 1, np.uint8),
-        offsets=np.array([0, len(part["Ax"])]),
-        t0=part["t0"],
-        subject=np.array([1], np.int16),
-        gesture_id=np.array([0], np.int8),
-        gesture_names=np.array(NAMES),
-    )
-    np.savez(tmp_path / "g.npz", **cast("dict[str, Any]", arrays))
+    rec = generate_session(np.random.default_rng(1), Person(), ["up"])
+    arrays = grwd_arrays([rec], [1], [0])
+    arrays["row_flag"][:] = 1
+    save_npz(tmp_path / "g.npz", arrays)
     assert list(read_grwd(tmp_path / "g.npz")) == []
 
 
 def test_geotec_executions_are_fused_negatives(tmp_path: Path) -> None:
     """acc + gyro only: the fused tilt follows the true one, lin near zero."""
     rec = generate_negative(np.random.default_rng(4), Person(), "idle", 6.0)
-    n = len(rec.data)
-    acc = np.tile(_cols(rec.data, "ax", "ay", "az").astype(np.float32), (2, 1))
-    gyro = np.tile(_cols(rec.data, "gx", "gy", "gz").astype(np.float32), (2, 1))
-    t = (1.6e12 + rec.t_ms).astype(np.int64)
-    np.savez(
-        tmp_path / "sw.npz",
-        acc_x=acc[:, 0], acc_y=acc[:, 1], acc_z=acc[:, 2],
-        gyro_x=gyro[:, 0], gyro_y=gyro[:, 1], gyro_z=gyro[:, 2],
-        timestamp_ms=np.concatenate([t, t]), label=np.zeros(2 * n, np.int8),
-        offsets=np.array([0, n, 2 * n]), subject=np.array([5, 16], np.int16),
-        acc_dummy=np.zeros(1),
-    )  # fmt: skip
+    write_geotec(tmp_path / "sw.npz", [rec, rec], [5, 16])
     out = list(read_geotec(tmp_path / "sw.npz"))
     assert [r.meta["subject"] for r in out] == ["s05", "s16"]
+    assert [r.meta["person"] for r in out] == ["geotec:5", "geotec:16"]
     assert out[0].events == ()
     assert out[0].meta["source"] == "geotec"
     assert out[0].t_ms[0] == 0.0
@@ -205,6 +150,7 @@ def test_basicmotions_cases_become_negatives(tmp_path: Path) -> None:
     (tmp_path / "b.ts").write_text(TS.format(case1=still, case2=spin))
     out = list(read_basicmotions(tmp_path / "b.ts"))
     assert [r.meta["activity"] for r in out] == ["Standing", "Running"]
+    assert {r.meta["person"] for r in out} == {"basicmotions:all"}  # one group
     assert out[0].t_ms[1] == 100.0
     np.testing.assert_allclose(_cols(out[0].data, "az"), GRAVITY_M_S2)
     yaw = np.unwrap(_cols(out[1].data, "yaw")[:, 0])
@@ -261,6 +207,7 @@ def test_recording_files_are_completed(tmp_path: Path) -> None:
     )
     assert fused.has("roll", "pitch", "yaw", "lx", "ly", "lz")
     assert fused.meta["subject"] == "me"
+    assert fused.meta["person"] == "recording:me"
     assert fused.meta["source"] == "recording"
     assert fused.events == rec.events
     quat = read_recording(
@@ -336,7 +283,7 @@ def test_layout_with_inconsistent_lengths_is_refused(
     with np.load(path) as npz:
         arrays = {k: npz[k] for k in npz.files}
     arrays["offsets"] = arrays["offsets"] + 10
-    np.savez(tmp_path / "g.npz", **cast("dict[str, Any]", arrays))
+    save_npz(tmp_path / "g.npz", arrays)
     with pytest.raises(DatasetError, match="disagree"):
         list(read_grwd(tmp_path / "g.npz"))
     geo: dict[str, np.ndarray] = {
@@ -346,6 +293,6 @@ def test_layout_with_inconsistent_lengths_is_refused(
     geo.update(
         timestamp_ms=np.arange(4), offsets=np.array([0, 9]), subject=np.array([1])
     )
-    np.savez(tmp_path / "s.npz", **cast("dict[str, Any]", geo))
+    save_npz(tmp_path / "s.npz", geo)
     with pytest.raises(DatasetError, match="disagree"):
         list(read_geotec(tmp_path / "s.npz"))
