@@ -146,6 +146,25 @@ def test_blocks_render_from_their_templates(tmp_path: Path) -> None:
     )
 
 
+def test_text_placeholders_render_with_the_commands_own_function() -> None:
+    """{{text:...}} gives what the command prints from the kept figures."""
+    from wristlinkd.bench.matcher import render
+
+    out = {
+        "method": "spotter", "gestures": 6, "window_s": 1.6, "rate_hz": 50.0,
+        "hidden": [128, 128], "evaluations_per_s": 10.0,
+        "recogniser_us_per_input_sample": 11.0, "streams_at_100hz_per_core": 909.1,
+        "max_probability_difference": 1e-13, "probabilities_compared": 10,
+    }  # fmt: skip
+    records = {"b": {**RECORDS["cv"], "output": out}}
+    body = "text:wristlinkd.bench.matcher.render:b"
+    assert figures.render_text(body, records) == render(out)
+    with pytest.raises(figures.FigureError, match="no function"):
+        figures.render_text("text:wristlinkd.nothing.render:b", records)
+    with pytest.raises(figures.FigureError, match="no docs/figures"):
+        figures.render_text("text:wristlinkd.bench.matcher.render:c", records)
+
+
 def test_variables_expand_and_unknown_ones_are_errors() -> None:
     """$ALL expands through $G; an unknown variable is a FigureError."""
     assert figures.expand("x $ALL", {"ALL": "--d $G", "G": "g.npz"}) == "x --d g.npz"
