@@ -100,6 +100,8 @@ RECORDS: dict[str, dict[str, Any]] = {
         ("cv.folds[1].accuracy", "0.955"),
         ("cv.threshold_sweep[threshold=0.7].accuracy|pct:.1f", "88.0"),
         ("cv.personalisation[reps=9].adapted", "0.8"),
+        ("cv.personalisation[reps=9&adapted=0.8].reps", "9"),
+        ("cv.personalisation[*].adapted|all|yesno", "yes"),
         ("cv@seconds|minutes:.2f", "1.25"),
         ("cv@commit", "abc"),
     ],
