@@ -24,9 +24,12 @@ a dataset (--dataset grwd PATH, with --subjects), or generated data
 methods: paper (SPEC's method as written), correlation (the same matcher,
 better trained), spotter (a small network over a gravity-aligned sliding
 window, with a null class), default (the best measured by cross-validation
-by subject; now spotter). Options (--option KEY=NUMBER) per method:
+by person; now spotter). Options (--option KEY=NUMBER) per method:
 correlation n, theta, prior_weight; spotter threshold, epochs, copies,
-negative_copies, hidden, members, negative_weight.
+negative_copies, hidden, members, negative_weight. Without threshold= the
+spotter chooses its own by 3-fold cross-validation by person when the data
+holds 3 or more people (three more trainings: about 3x the time; the curve
+is kept in the model file), else it takes the default.
 
 examples:
   wristlinkd train my-gestures.csv --out my.json

@@ -14,7 +14,7 @@ Registered here:
 * ``correlation``: the same incremental matcher with the measured-better
   training: medoid reference, a longer window (1-1.8 s), one lag
   per epoch, a refinement pass, the informative per-gesture S* (gyroscope
-  rates allowed), and N and theta chosen by cross-validation by subject on
+  rates allowed), and N and theta chosen by cross-validation by person on
   the training data (:func:`choose_settings`).
 * ``spotter``: a small neural network over a gravity-aligned 1.6 s sliding
   window with a null class (:mod:`wristlinkd.core.spotter`, trained by
@@ -23,7 +23,7 @@ Registered here:
   GRWD's twist / p / s / v) are trained as hard negatives, the others
   (everyday motion) as weighted negatives.
 
-``default`` is an alias: the best method measured by leave-subjects-out
+``default`` is an alias: the best method measured by leave-people-out
 cross-validation (see README "Gestures"). Adding a method is one
 :func:`register` call; moving the default is one :func:`set_default`.
 """
