@@ -1,4 +1,4 @@
-"""The README's reliability section cites real tests and every bench figure."""
+"""The README's reliability section cites real tests; its figures are the benches'."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 CITED = re.compile(r"`(tests/[\w/]+\.py)::(\w+)(?:\[[^\]]*\])?`")
+BLOCK = re.compile(r"<!-- figures: [\w./-]+ -->.*?<!-- end figures -->", re.S)
 
 
 def section() -> str:
@@ -24,10 +25,14 @@ def test_every_cited_test_exists() -> None:
         assert re.search(rf"^(async )?def {name}\(", source, re.M), f"{path}::{name}"
 
 
-def test_the_figures_say_how_they_were_made() -> None:
-    """The section quotes the bench's figures with the command that produced them."""
+def test_the_figures_are_rendered_from_what_the_benches_wrote() -> None:
+    """The section's figures are a generated block: every figure it names is a
+    placeholder filled from docs/figures/bench-faults.json (or bench-soak.json),
+    so tests/test_figures.py fails when a number differs from the bench's."""
     text = section()
-    assert "wristlinkd bench faults" in text
+    template = "docs/figures/reliability.md"
+    assert f"<!-- figures: {template} -->" in text
+    source = (ROOT / template).read_text()
     for figure in (
         "crashes",
         "fuzz_packets",
@@ -35,5 +40,13 @@ def test_the_figures_say_how_they_were_made() -> None:
         "stale_setpoints_after_hold",
         "pilot_latency_p99_ms_under_attack",
         "pilot_latency_p99_ms_baseline",
+        "pilot_latency_factor_under_flood",
+        "rss_mb_growth_under_flood",
     ):
-        assert figure in text, figure
+        assert "{{bench-faults." + figure in source, figure
+    for rendered in ("wristlinkd.bench.faults.render:bench-faults",
+                     "wristlinkd.bench.soak.render:bench-soak"):  # fmt: skip
+        assert "{{text:" + rendered + "}}" in source
+    # No figure of the benches outside the generated block.
+    outside = BLOCK.sub("", text)
+    assert "pilot_latency_p99_ms" not in outside
