@@ -24,9 +24,12 @@ a dataset (--dataset grwd PATH, with --subjects), or generated data
 methods: paper (SPEC's method as written), correlation (the same matcher,
 better trained), spotter (a small network over a gravity-aligned sliding
 window, with a null class), default (the best measured by cross-validation
-by subject; now spotter). Options (--option KEY=NUMBER) per method:
+by person; now spotter). Options (--option KEY=NUMBER) per method:
 correlation n, theta, prior_weight; spotter threshold, epochs, copies,
-negative_copies, hidden, members, negative_weight.
+negative_copies, hidden, members, negative_weight. Without threshold= the
+spotter chooses its own by 3-fold cross-validation by person when the data
+holds 3 or more people (three more trainings: about 3x the time; the curve
+is kept in the model file), else it takes the default.
 
 examples:
   wristlinkd train my-gestures.csv --out my.json
@@ -59,6 +62,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print a JSON summary")
 
 
+def _choices(model: bytes) -> dict[str, object]:
+    """Return the decision settings the model file states and how they were chosen."""
+    import json
+
+    doc = json.loads(model)
+    out: dict[str, object] = {
+        "model": {k: doc[k] for k in ("n", "theta", "threshold") if k in doc}
+    }
+    training = doc.get("training", {})
+    for key in ("threshold_choice", "settings_rule"):
+        if key in training:
+            out[key] = training[key]
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     """Train (or adapt) and write the model file."""
     import numpy as np
@@ -68,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         options = parse_options(args.option)
-        with progress_bar("training", not args.json) as progress:
+        with progress_bar("training") as progress:  # on stderr, a terminal only
             data = load_data(args, progress)
             if not data.gestures:
                 return fail(
@@ -111,6 +129,7 @@ def run(args: argparse.Namespace) -> int:
                 "recordings": len(data.gestures),
                 "negatives": len(data.negatives),
                 "report": list(trained.report),
+                **_choices(trained.model),
             }
         )
     else:
