@@ -20,7 +20,7 @@ from wristlinkd.core.errors import DatasetError, ExitCode, ModelError
 if TYPE_CHECKING:
     from wristlinkd.core.methods import Progress
     from wristlinkd.core.recording import Recording
-    from wristlinkd.core.scoring import Evaluation
+    from wristlinkd.core.scoring import Evaluation, StreamResult
 
 HELP = "stream recordings through the online recogniser and score it"
 DESCRIPTION = """\
@@ -333,6 +333,7 @@ def _stream(
     import numpy as np
 
     from wristlinkd.core import crossval, methods
+    from wristlinkd.core.false_commands import unintended_state_changes
     from wristlinkd.core.scoring import evaluate_results, stream
     from wristlinkd.datasets.models import read_model, starter_model
 
@@ -354,6 +355,7 @@ def _stream(
             prog,
         )
         ev = cv.evaluation
+        streamed: Sequence[StreamResult] = cv.results
         figures = ev.to_json()
         figures["folds"] = [
             {
@@ -389,12 +391,15 @@ def _stream(
             results.append(stream(recogniser, rec))
             prog(i + 1, total, "streaming")
         ev = evaluate_results(results)
+        streamed = results
         figures = ev.to_json()
         figures["model"] = args.templates or "(starter)"
         base_for = _same_model(model)
         runs = [(model, [*data.gestures, *data.negatives])]
     figures["method"] = method
-    text = ev.render()
+    changes = unintended_state_changes(streamed)
+    figures["unintended_state_changes"] = changes.to_json()
+    text = ev.render() + "\n\n" + changes.render()
     sweep: _Sweep = ()
     if thresholds:
         sweep = crossval.sweep_thresholds(method, runs, thresholds, prog)

@@ -43,6 +43,7 @@ __all__ = [
     "NONE",
     "Evaluation",
     "StreamResult",
+    "assign_detections",
     "evaluate_results",
     "motion_end_ms",
     "render_matrix",
@@ -301,6 +302,31 @@ def render_matrix(
     return lines
 
 
+def assign_detections(
+    result: StreamResult,
+) -> tuple[tuple[Detection | None, ...], tuple[Detection, ...]]:
+    """Return each event's prediction and the detections assigned to no event.
+
+    A detection belongs to the first event whose window (``pre_ms`` before
+    its start to ``post_ms`` after its end) holds it and that has none yet;
+    the rest are extra (every detection of a negative recording is).
+    """
+    predicted: list[Detection | None] = [None] * len(result.events)
+    extras: list[Detection] = []
+    for d in result.detections:
+        slot = None
+        for i, e in enumerate(result.events):
+            inside = e.start_ms - _PRE_MS <= d.watch_time_ms <= e.end_ms + _POST_MS
+            if inside and predicted[i] is None:
+                slot = i
+                break
+        if slot is None:
+            extras.append(d)
+        else:
+            predicted[slot] = d
+    return tuple(predicted), tuple(extras)
+
+
 def _class(label: str, class_of: Mapping[str, str]) -> str:
     return class_of.get(label, label)
 
@@ -334,18 +360,8 @@ def evaluate_results(
             fp_minutes[r.source] = fp_minutes.get(r.source, 0.0) + r.duration_s / 60.0
             continue
         gesture_minutes += r.duration_s / 60.0
-        predicted: list[Detection | None] = [None] * len(r.events)
-        for d in r.detections:
-            slot = None
-            for i, e in enumerate(r.events):
-                inside = e.start_ms - _PRE_MS <= d.watch_time_ms <= e.end_ms + _POST_MS
-                if inside and predicted[i] is None:
-                    slot = i
-                    break
-            if slot is None:
-                extra += 1
-            else:
-                predicted[slot] = d
+        predicted, extras = assign_detections(r)
+        extra += len(extras)
         ends = r.motion_end_ms or tuple(e.end_ms for e in r.events)
         for e, p, end in zip(r.events, predicted, ends, strict=True):
             truth = _class(e.label, class_of)
