@@ -1,0 +1,222 @@
+"""Enrolment and online adaptation: prompts, repetitions, personalise, check, done."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Iterator
+
+import numpy as np
+import pytest
+
+from wristlinkd.core.enrolment import (
+    ConfirmedGestures,
+    Enrolment,
+    EnrolmentPlan,
+    Stage,
+    frames_recording,
+    personalise,
+)
+from wristlinkd.core.errors import DatasetError, UsageError
+from wristlinkd.core.forearm import Person, generate_negative, generate_session
+from wristlinkd.core.guided import Prompt, PromptKind, SessionPlan
+from wristlinkd.core.methods import load_recogniser
+from wristlinkd.core.recogniser import Detection
+from wristlinkd.core.recording import GestureEvent, Recording
+from wristlinkd.core.scoring import stream
+from wristlinkd.core.signals import SignalFrame
+from wristlinkd.datasets.models import starter_model
+
+PACE = SessionPlan(lead_in_s=1.0, ready_s=0.4, window_s=2.4, rest_s=0.6)
+PERSON = Person(speed=0.9)
+
+
+def _shifted(rec: Recording, t0_ms: float) -> Iterator[SignalFrame]:
+    first = float(rec.t_ms[0])
+    for f in rec.frames():
+        yield dataclasses.replace(f, watch_time_ms=f.watch_time_ms - first + t0_ms)
+
+
+class ScriptedWatch:
+    """A generated person who does what the enrolment prompts (or ``perform`` says)."""
+
+    def __init__(self, enrolment: Enrolment, perform: Callable[[str, int], str]):
+        self.enrolment = enrolment
+        self.perform = perform
+        self.rng = np.random.default_rng(5)
+        self.t_ms = 0.0
+        self.prompts: list[Prompt] = []
+        self.round = 0
+
+    def _feed(self, frames: Iterator[SignalFrame], until_ms: float) -> None:
+        """Send frames up to the first at or past ``until_ms``."""
+        for f in frames:
+            self.t_ms = f.watch_time_ms
+            self._show(self.enrolment.on_frame(f, self.t_ms / 1000.0))
+            if f.watch_time_ms >= until_ms:
+                break
+
+    def _show(self, prompts: list[Prompt]) -> None:
+        self.prompts += prompts
+        for p in prompts:
+            if p.kind is PromptKind.GO and p.label is not None:
+                label = self.perform(p.label, self.round)
+                rec = generate_session(self.rng, PERSON, [label], idle_s=(0.2, 0.3))
+                self._feed(_shifted(rec, self.t_ms + 20.0), math.inf)
+
+    def run(self, adapt: Callable[[Enrolment], list[Prompt]]) -> None:
+        self._show(self.enrolment.start())
+        while self.enrolment.stage is not Stage.DONE:
+            if self.enrolment.stage is Stage.ADAPTING:
+                self.round += 1
+                self._show(adapt(self.enrolment))
+                continue
+            deadline_ms = 1000.0 * self.enrolment.next_deadline()
+            if math.isinf(deadline_ms):  # waiting for the watch: send a sample
+                deadline_ms = self.t_ms + 100.0
+            gap_s = max(2.0, (deadline_ms - self.t_ms) / 1000.0 + 0.5)
+            idle = generate_negative(self.rng, PERSON, "idle", gap_s)
+            self._feed(_shifted(idle, self.t_ms + 20.0), deadline_ms)
+            self._show(self.enrolment.tick(self.t_ms / 1000.0))
+
+
+def _adapt(enrolment: Enrolment) -> list[Prompt]:
+    base = starter_model("spotter")
+    tuned = personalise("spotter", base, enrolment.training_data())
+    return enrolment.adapted(load_recogniser("spotter", tuned.model))
+
+
+def test_three_of_each_a_check_and_done() -> None:
+    """The person does what is prompted: 3 of each, personalised, all pass."""
+    plan = EnrolmentPlan(labels=("up", "down", "left"), pace=PACE)
+    enrolment = Enrolment(plan)
+    watch = ScriptedWatch(enrolment, lambda label, _: label)
+    watch.run(_adapt)
+    assert enrolment.attempts == 1
+    assert [c.label for c in enrolment.checks] == ["up", "down", "left"]
+    assert all(c.passed for c in enrolment.checks)
+    assert enrolment.failed == ()
+    data = enrolment.training_data()
+    assert [e.label for e in data[0].events] == ["up", "down", "left"] * 3
+    assert data[0].meta["person"] == "recording:me"
+    messages = [p.message for p in watch.prompts]
+    assert "personalising: hold on" in messages
+    assert "check: each gesture once more" in messages
+    assert any(m.startswith("recognised ") for m in messages)
+    assert messages[-1] == "done: 3 of 3 recognised"
+    # The collected repetitions are a usable recording: the personalised
+    # model recognises them.
+    tuned = personalise("spotter", starter_model("spotter"), data)
+    result = stream(load_recogniser("spotter", tuned.model), data[0])
+    assert [d.label for d in result.detections][:3] == ["up", "down", "left"]
+
+
+def test_a_gesture_the_check_misses_is_collected_again() -> None:
+    """Prompted Down in the first check, the person swipes up: Down again, then done."""
+
+    def perform(label: str, round_: int) -> str:
+        return "up" if (label == "down" and round_ == 1) else label
+
+    plan = EnrolmentPlan(labels=("up", "down"), pace=PACE, retries=1)
+    enrolment = Enrolment(plan)
+    watch = ScriptedWatch(enrolment, perform)
+    watch.run(_adapt)
+    first, second = enrolment.checks[:2], enrolment.checks[2:]
+    assert [(c.label, c.passed) for c in first] == [("up", True), ("down", False)]
+    assert first[1].recognised == "up"
+    assert all(c.passed for c in second)
+    assert enrolment.attempts == 2
+    rounds = enrolment.training_data()
+    assert [e.label for e in rounds[1].events] == ["up", "down"]  # the check's
+    assert [e.label for e in rounds[2].events] == ["down"] * 3  # again: Down only
+    assert "again: DOWN" in [p.message for p in watch.prompts]
+
+
+def test_what_is_still_missed_after_the_retries_is_reported() -> None:
+    """With no retries a missed gesture ends the enrolment, named as failed."""
+    plan = EnrolmentPlan(labels=("up", "down"), pace=PACE, retries=0)
+    enrolment = Enrolment(plan)
+    watch = ScriptedWatch(enrolment, lambda label, r: "up" if r == 1 else label)
+    watch.run(_adapt)
+    assert enrolment.failed == ("down",)
+    assert watch.prompts[-1].message == "done: 1 of 2 recognised"
+    assert enrolment.on_frame(next(_shifted(_idle(), 0.0)), 999.0) == []
+    assert enrolment.tick(999.0) == []
+    assert math.isinf(enrolment.next_deadline())
+
+
+def _idle() -> Recording:
+    return generate_negative(np.random.default_rng(1), PERSON, "idle", 2.0)
+
+
+def test_misuse_is_refused() -> None:
+    """Bad plans, a model before the round, no data: clear errors."""
+    with pytest.raises(UsageError):
+        EnrolmentPlan(labels=())
+    with pytest.raises(UsageError):
+        EnrolmentPlan(repetitions=0)
+    with pytest.raises(UsageError):
+        EnrolmentPlan(retries=-1)
+    enrolment = Enrolment(EnrolmentPlan(pace=PACE))
+    with pytest.raises(UsageError, match="not waiting"):
+        enrolment.adapted(load_recogniser("spotter", starter_model("spotter")))
+    with pytest.raises(UsageError, match="no repetitions"):
+        enrolment.training_data()
+    with pytest.raises(DatasetError, match="no labelled"):
+        personalise("spotter", starter_model("spotter"), [_idle()])
+    with pytest.raises(DatasetError, match="no frames"):
+        frames_recording([], [], {})
+
+
+def test_confirmed_gestures_keep_what_the_pilot_did_not_correct() -> None:
+    """A detection followed by quiet is a repetition; one corrected at once is not."""
+    rng = np.random.default_rng(3)
+    rec = generate_session(rng, PERSON, ["up", "down", "left"], idle_s=(3.5, 4.0))
+    frames = list(rec.frames())
+    e_up, e_down, e_left = rec.events
+    collector = ConfirmedGestures(confirm_s=3.0)
+    # Up stands; Down is corrected by a Left 1 s later (that Left stands, its
+    # frames start after the Down); the real Left stands.
+    pending = [
+        (e_up.end_ms, "up"),
+        (e_down.end_ms, "down"),
+        (e_down.end_ms + 1000.0, "left"),
+        (e_left.end_ms, "left"),
+    ]
+    for f in frames:
+        now = f.watch_time_ms / 1000.0
+        while pending and pending[0][0] <= f.watch_time_ms:
+            t, label = pending.pop(0)
+            collector.on_detection(Detection(label, 0.9, t), now)
+        collector.on_frame(f, now)
+    reps = collector.repetitions()
+    assert [r.events[0].label for r in reps] == ["up", "left", "left"]
+    assert collector.dropped == 1  # the corrected Down
+    assert reps[1].events[0].start_ms > e_down.end_ms
+    assert collector.confirmed_total == 3
+    up = reps[0]
+    assert up.events[0].start_ms <= e_up.start_ms
+    assert up.meta["person"] == "recording:me"
+    assert up.has("gx", "gy", "gz", "lx", "ly", "lz")
+    tuned = personalise("spotter", starter_model("spotter"), reps)
+    assert load_recogniser("spotter", tuned.model).labels
+
+
+def test_confirmed_gestures_settings_and_thin_data() -> None:
+    """Bad settings are refused; a detection with no frames around it is dropped."""
+    with pytest.raises(UsageError):
+        ConfirmedGestures(confirm_s=-1.0)
+    with pytest.raises(UsageError):
+        ConfirmedGestures(confirm_s=0.1, after_s=0.5)
+    collector = ConfirmedGestures(confirm_s=0.5, after_s=0.0)
+    frames = list(_idle().frames())
+    collector.on_detection(Detection("up", 0.9, 10_000.0), 0.0)
+    for f in frames:
+        collector.on_frame(f, 10.0)
+    assert collector.repetitions() == ()
+    assert collector.dropped == 1
+    assert collector.confirmed_total == 0
+    event = GestureEvent(0.0, 1.0, "up")
+    assert frames_recording(frames[:2], [event], {"a": "b"}).events == (event,)
+    no_gyro = [dataclasses.replace(f, gyro_rad_s=None) for f in frames[:2]]
+    assert not frames_recording(no_gyro, [], {}).has("gx", "gy", "gz")
