@@ -501,3 +501,27 @@ def test_cross_validation_refuses_a_recording_without_a_person(
     )  # fmt: skip
     assert code == int(ExitCode.DATAERR) == 65
     assert "anon.csv has no person id" in err
+
+
+def test_stats_summarises_generated_people(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """`stats --json` gives per-gesture and per-source figures; text without it."""
+    argv = ["stats", "--generated", "2", "--generated-reps", "1"]
+    argv += ["--generated-motion-s", "4"]
+    code, out, _ = _run(capsys, *argv, "--json")
+    assert code == 0
+    doc = json.loads(out)
+    assert set(doc["gestures"]) == {
+        "up", "down", "left", "right", "circle_cw", "circle_ccw",
+    }  # fmt: skip
+    assert set(doc["other_motion"]) == {"generated-motion", "generated-negative"}
+    code, out, _ = _run(capsys, *argv)
+    assert code == 0
+    assert out.startswith("the spotter's gravity-aligned channels")
+    assert "up: count 2" in out
+    code, _, err = _run(capsys, "stats")
+    assert code == ExitCode.NOINPUT
+    assert "nothing to summarise" in err
+    code, _, err = _run(capsys, "stats", "--dataset", "grwd", "/nonexistent.npz")
+    assert code == ExitCode.DATAERR

@@ -165,8 +165,11 @@ def test_people_differ() -> None:
     rng = np.random.default_rng(9)
     people = [random_person(rng) for _ in range(30)]
     assert len({p.speed for p in people}) == 30
-    assert all(0.5 < p.amplitude_rad < 1.2 for p in people)
-    assert all(abs(p.wrist_roll_rad) <= math.radians(45) for p in people)
+    assert all(math.radians(50) <= p.amplitude_rad <= math.radians(110) for p in people)
+    assert all(abs(p.wrist_roll_rad) <= math.radians(100) for p in people)
+    sideways = [p for p in people if abs(p.wrist_roll_rad) > math.radians(45)]
+    assert 0 < len(sideways) < 15  # one person in four wears the face to the side
+    assert len({p.circle_start_rad for p in people}) == 30
     assert set(GESTURE_LABELS) == {
         "up",
         "down",

@@ -381,7 +381,7 @@ def test_model_round_trip(trained: SpotterModel) -> None:
     back = SpotterModel.from_bytes(data)
     assert back.to_bytes() == data
     assert back.labels == trained.labels
-    assert back.window_s == pytest.approx(1.6)
+    assert back.window_s == pytest.approx(2.4)
     assert len(back.members) == len(trained.members) == 3
     for m, n in zip(back.members, trained.members, strict=True):
         for a, b in zip(m.weights + m.biases, n.weights + n.biases, strict=True):

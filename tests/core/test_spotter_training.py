@@ -140,8 +140,8 @@ def test_flip_turns_the_watch_half_about_z() -> None:
     """A flipped copy (no warp, gain or rotation) negates x and y, keeps z."""
     rng = np.random.default_rng(4)
     st = SpotterSettings(
-        flip_probability=1.0, rotation_deg=0.0, warp_min=1.0, warp_max=1.0,
-        gain_min=1.0, gain_max=1.0,
+        flip_probability=1.0, rotation_deg=0.0, roll_deg=0.0, warp_min=1.0,
+        warp_max=1.0, gain_min=1.0, gain_max=1.0,
     )  # fmt: skip
     up = np.tile([0.0, 0.0, GRAVITY_M_S2], (50, 1))
     lin = rng.normal(size=(50, 3))
@@ -153,6 +153,30 @@ def test_flip_turns_the_watch_half_about_z() -> None:
     np.testing.assert_allclose(s.acc - s.lin, up, atol=1e-12)
     assert s.bouts == ((10, 40, 0),)
     assert s.channels is None
+
+
+def test_roll_turns_the_watch_about_the_forearm_only() -> None:
+    """A rolled copy keeps the forearm (x) component and turns y, z by one angle."""
+    rng = np.random.default_rng(8)
+    st = SpotterSettings(
+        flip_probability=0.0, rotation_deg=0.0, roll_deg=90.0, warp_min=1.0,
+        warp_max=1.0, gain_min=1.0, gain_max=1.0,
+    )  # fmt: skip
+    up = np.tile([0.0, 0.0, GRAVITY_M_S2], (50, 1))
+    lin = rng.normal(size=(50, 3))
+    gyro = rng.normal(size=(50, 3))
+    angles = []
+    for _ in range(20):
+        s = _augment(_Stream(up + lin, lin, gyro, ()), rng, st)
+        np.testing.assert_allclose(s.gyro[:, 0], gyro[:, 0], atol=1e-12)
+        np.testing.assert_allclose(
+            np.linalg.norm(s.gyro[:, 1:], axis=1), np.linalg.norm(gyro[:, 1:], axis=1)
+        )
+        g = (s.acc - s.lin)[0] / GRAVITY_M_S2
+        angles.append(np.degrees(np.arctan2(g[1], g[2])))
+    assert max(np.abs(angles)) <= 90.0
+    assert max(angles) > 30.0
+    assert min(angles) < -30.0
 
 
 def test_adapting_fine_tunes_the_later_layers_towards_one_person() -> None:

@@ -34,6 +34,7 @@ COMMANDS: dict[str, str] = {
     "record": "wristlinkd.commands.record",
     "train": "wristlinkd.commands.train",
     "evaluate": "wristlinkd.commands.evaluate",
+    "stats": "wristlinkd.commands.stats",
     "replay": "wristlinkd.commands.replay",
     "bench": "wristlinkd.commands.bench",
 }

@@ -187,9 +187,12 @@ def generated(
 
     The people are drawn from ``seed``; each also records ``motion_s`` of
     every kind of everyday motion (folded with that person: person ids are
-    ``generated-seed<seed>:<k>``).
+    ``generated-seed<seed>:<k>``). The deliberate kinds (shapes, twists) have
+    ``source`` ``generated-negative`` (hard negatives, like GRWD's other
+    gestures), the rest ``generated-motion``.
     """
     from wristlinkd.core.forearm import (
+        DELIBERATE_KINDS,
         NEGATIVE_KINDS,
         generate_gestures,
         generate_negative,
@@ -211,7 +214,9 @@ def generated(
                     motion_s,
                     meta={
                         "name": f"generated/gen-{k}/{kind}",
-                        "source": "generated-motion",
+                        "source": "generated-negative"
+                        if kind in DELIBERATE_KINDS
+                        else "generated-motion",
                         "subject": f"gen-{k}",
                         "person": f"{family}:{k}",
                     },

@@ -21,10 +21,12 @@ about the forearm. Gestures are out-and-back minimum-jerk profiles
 (Flash and Hogan 1985: ``s(u) = 10u^3 - 15u^4 + 6u^5``):
 
 * ``up`` / ``down``: lift +-A and back; ``left`` / ``right``: yaw +-A and back;
-* ``circle_ccw`` / ``circle_cw`` (as the person sees it): the hand draws a
-  circle of angular radius A in the vertical plane in front, starting and
-  ending at the bottom: yaw = -+A sin(theta), lift = A (1 - cos(theta)),
-  theta = 2 pi s(u);
+* ``circle_ccw`` / ``circle_cw`` (as the person sees it): the hand draws one
+  turn of an ellipse of angular radius A (sideways ``circle_aspect`` A) in
+  the vertical plane in front, starting and ending at the person's own
+  point ``theta0`` of it: yaw = -+aA (sin(theta) - sin(theta0)), lift =
+  A (cos(theta0) - cos(theta)), theta = theta0 + 2 pi s(u), the wrist
+  turning with it (``circle_twist``);
 
 with a pause at the apex, a return slower or faster than the outward
 stroke, and cross-axis coupling (an "up" that also drifts sideways and
@@ -41,11 +43,17 @@ fusion reports ``quat`` with a slow yaw drift and a little noise; ``lin`` is
 consistent with each other the way a watch's are. Timestamps jitter around
 the nominal rate and samples are occasionally dropped.
 
-Non-gesture motion (for false-positive tests): ``idle`` (still, sway and
-small adjustments), ``walk`` (the arm hanging and swinging with the steps,
-body bounce), ``turn`` (walking through a 90-180 degree turn),
-``look`` (raising the wrist to read the watch and lowering it again) and
-``reach`` (one-way moves to random poses, held).
+Non-gesture motion (for false-positive tests and for training the null
+class): ``idle`` (still, sway and small adjustments), ``walk`` (the arm
+hanging and swinging with the steps, body bounce), ``turn`` (walking through
+a 90-180 degree turn), ``run`` (the elbow bent, a faster, bigger swing),
+``look`` (raising the wrist to read the watch and lowering it again),
+``reach`` (one-way moves to random poses, held), ``talk`` (talking hands:
+bursts of small quick moves and beats), ``sport`` (racket or throwing
+strokes: wind-up, a fast 60-140 degree swing, a slow return), and the
+deliberate kinds (:data:`DELIBERATE_KINDS`): ``shape`` (letters, zig-zags, an
+s, the hook and loop of a p drawn in the air) and ``twist`` (the forearm
+turned about its own axis and back).
 """
 
 from __future__ import annotations
@@ -70,6 +78,7 @@ from wristlinkd.core.rotation import (
 )
 
 __all__ = [
+    "DELIBERATE_KINDS",
     "GESTURE_LABELS",
     "NEGATIVE_KINDS",
     "Person",
@@ -85,7 +94,13 @@ GESTURE_LABELS: tuple[str, ...] = (
     "up", "down", "left", "right", "circle_cw", "circle_ccw",
 )  # fmt: skip
 #: Kinds of non-gesture motion.
-NEGATIVE_KINDS: tuple[str, ...] = ("idle", "walk", "turn", "look", "reach")
+NEGATIVE_KINDS: tuple[str, ...] = (
+    "idle", "walk", "turn", "look", "reach", "run", "sport", "talk", "shape", "twist",
+)  # fmt: skip
+#: The kinds that are deliberate arm motion a person might make on purpose
+#: (shapes drawn in the air, forearm twists): like GRWD's twist / p / s / v,
+#: hard negatives for training (:data:`wristlinkd.core.methods.HARD_NEGATIVE_SUFFIX`).
+DELIBERATE_KINDS: tuple[str, ...] = ("shape", "twist")
 
 _DEG = math.pi / 180.0
 _H_S = 1e-3  # finite-difference step for rates and accelerations
@@ -106,7 +121,8 @@ class Person:
         circle_s: duration of a circle at ``speed`` 1.
         swipe_s: duration of an out-and-back swipe at ``speed`` 1.
         return_ratio: return stroke duration / outward stroke duration.
-        hold_s: pause at a swipe's apex.
+        hold_s: pause at a swipe's apex (negative: the return stroke begins
+            that long before the outward one ends, a swing without a stop).
         wrist_roll_rad: the watch's rotation about the forearm at rest.
         elevation_rad: the forearm's rest elevation above level.
         heading_rad: the direction the person faces (from east, CCW).
@@ -118,6 +134,11 @@ class Person:
         gyro_noise_rad_s: gyroscope noise (std).
         yaw_drift_rad_s: drift of the watch's fused yaw.
         rate_hz: the watch's nominal sample rate.
+        circle_start_rad: where on the circle the hand starts and ends
+            (0 = the bottom, pi / 2 = the side the circle first swings to).
+        circle_aspect: the circle's sideways radius / its vertical radius.
+        circle_twist: forearm twist per unit of the circle's deviation
+            (the wrist turns as the hand goes round; (sideways, vertical)).
     """
 
     speed: float = 1.0
@@ -138,21 +159,37 @@ class Person:
     gyro_noise_rad_s: float = 0.008
     yaw_drift_rad_s: float = 0.002
     rate_hz: float = 50.0
+    circle_start_rad: float = 0.0
+    circle_aspect: float = 1.0
+    circle_twist: tuple[float, float] = (0.0, 0.0)
 
 
 def random_person(rng: np.random.Generator, rate_hz: float = 50.0) -> Person:
-    """Draw a person: speed, amplitude, wrist angle, posture and sensor vary."""
+    """Draw a person: speed, amplitude, wrist angle, posture and sensor vary.
+
+    The ranges are wide on purpose (a model trained on these people has to
+    meet real ones): swings of 40-100 degrees each way in 0.9-1.7 s, the
+    forearm 25 degrees below to 35 above level, the watch face up, tilted, or
+    (one person in four) turned to the side, circles of 20-45 degrees that
+    start anywhere on the circle, are wider or taller than round and turn the
+    wrist as they go. README "The generated gesture set" says which of these
+    ranges were widened after comparing summary statistics with GRWD's.
+    """
     bias = rng.normal(0, 0.01, 3)
+    if rng.random() < 0.25:  # the watch face to the side (a "handshake" forearm)
+        roll = float(rng.choice([-1.0, 1.0]) * rng.uniform(50, 100))
+    else:
+        roll = float(np.clip(rng.normal(0, 20), -45, 45))
     return Person(
         speed=float(rng.uniform(0.8, 1.25)),
-        amplitude_rad=float(rng.uniform(30, 65)) * _DEG,
-        circle_rad=float(rng.uniform(18, 35)) * _DEG,
-        circle_s=float(rng.uniform(1.3, 2.1)),
-        swipe_s=float(rng.uniform(1.1, 1.5)),
+        amplitude_rad=float(rng.uniform(50, 110)) * _DEG,
+        circle_rad=float(rng.uniform(15, 35)) * _DEG,
+        circle_s=float(rng.uniform(1.4, 2.4)),
+        swipe_s=float(rng.uniform(1.0, 1.8)),
         return_ratio=float(rng.uniform(0.8, 1.3)),
-        hold_s=float(rng.uniform(0.0, 0.15)),
-        wrist_roll_rad=float(np.clip(rng.normal(0, 20), -45, 45)) * _DEG,
-        elevation_rad=float(rng.uniform(-15, 20)) * _DEG,
+        hold_s=float(rng.uniform(-0.3, 0.1)),
+        wrist_roll_rad=roll * _DEG,
+        elevation_rad=float(rng.uniform(-25, 35)) * _DEG,
         heading_rad=float(rng.uniform(-math.pi, math.pi)),
         radius_m=float(rng.uniform(0.3, 0.6)),
         coupling=(
@@ -166,6 +203,9 @@ def random_person(rng: np.random.Generator, rate_hz: float = 50.0) -> Person:
         gyro_noise_rad_s=float(rng.uniform(0.004, 0.015)),
         yaw_drift_rad_s=float(rng.normal(0, 0.003)),
         rate_hz=rate_hz,
+        circle_start_rad=float(rng.uniform(-math.pi, math.pi)),
+        circle_aspect=float(math.exp(rng.uniform(-0.4, 0.4))),
+        circle_twist=(float(rng.normal(0, 0.35)), float(rng.normal(0, 0.35))),
     )
 
 
@@ -316,13 +356,17 @@ def _gesture_pose(
         dur = person.circle_s * person.speed * jit
         a = person.circle_rad * float(rng.uniform(0.85, 1.15))
         sign = 1.0 if label == "circle_cw" else -1.0
-        cz = person.coupling[2]
+        start = person.circle_start_rad + float(rng.normal(0.0, 0.3))
+        side = a * person.circle_aspect
+        tw_side, tw_lift = person.circle_twist
 
         def circle(t: Array) -> tuple[Array, Array, Array]:
-            th = 2.0 * math.pi * min_jerk(t / dur)
-            yaw = sign * a * np.sin(th)
-            lift = a * (1.0 - np.cos(th))
-            return yaw, lift, cz * yaw
+            # One turn from `start` back to it: the deviation is zero at both
+            # ends, so the hand rests where it began.
+            th = start + 2.0 * math.pi * min_jerk(t / dur)
+            yaw = sign * side * (np.sin(th) - math.sin(start))
+            lift = a * (math.cos(start) - np.cos(th))
+            return yaw, lift, tw_side * yaw + tw_lift * lift
 
         return circle, dur
     if label not in ("up", "down", "left", "right"):
@@ -469,6 +513,227 @@ def generate_gestures(
     return out
 
 
+#: A stroke of a pose trajectory: ``(start_s, duration_s, (yaw, lift, twist) rad)``.
+_Stroke = tuple[float, float, Array]
+
+
+def _strokes_pose(sway: Pose, strokes: Sequence[_Stroke]) -> Pose:
+    """Return the sway plus a sum of min-jerk strokes (each adds its delta).
+
+    Strokes may overlap in time: the path then flows through its way points
+    instead of stopping at each.
+    """
+
+    def pose(t: Array) -> tuple[Array, Array, Array]:
+        y, lift, tw = sway(t)
+        level = np.zeros((len(t), 3))
+        for start, dur, delta in strokes:
+            level += min_jerk((t - start) / dur)[:, None] * delta
+        return y + level[:, 0], lift + level[:, 1], tw + level[:, 2]
+
+    return pose
+
+
+def _to_targets(moves: Sequence[tuple[float, float, Array]]) -> list[_Stroke]:
+    """Return strokes that move to each absolute target in turn."""
+    out = []
+    prev = np.zeros(3)
+    for start, dur, target in moves:
+        out.append((start, dur, target - prev))
+        prev = target
+    return out
+
+
+def _episodes(
+    rng: np.random.Generator,
+    duration_s: float,
+    gap_s: tuple[float, float],
+    make: Callable[[float], tuple[list[_Stroke], float]],
+) -> list[_Stroke]:
+    """Return the strokes of episodes ``make(t) -> (strokes, length)`` with gaps."""
+    out: list[_Stroke] = []
+    t = float(rng.uniform(0.3, 1.5))
+    while True:
+        strokes, length = make(t)
+        if t + length > duration_s - 0.5:
+            return out
+        out += strokes
+        t += length + float(rng.uniform(*gap_s))
+
+
+def _talk(rng: np.random.Generator, person: Person, duration_s: float) -> list[_Stroke]:
+    """Talking hands: bursts of small quick moves and beats, then rest."""
+
+    def burst(t0: float) -> tuple[list[_Stroke], float]:
+        strokes: list[_Stroke] = []
+        t = t0
+        here = np.zeros(3)
+        for _ in range(int(rng.integers(2, 9))):
+            dur = float(rng.uniform(0.15, 0.5)) * person.speed
+            target = rng.normal(0.0, [14.0, 12.0, 15.0]) * _DEG
+            if rng.random() < 0.3:  # a beat: out and straight back
+                strokes.append((t, dur, target - here))
+                strokes.append((t + dur, dur, here - target))
+                t += 2 * dur * float(rng.uniform(0.6, 1.0))
+            else:
+                strokes.append((t, dur, target - here))
+                here = target
+                t += dur * float(rng.uniform(0.5, 1.2))
+        back = float(rng.uniform(0.3, 0.7))
+        strokes.append((t, back, -here))
+        return strokes, t + back - t0
+
+    return _episodes(rng, duration_s, (0.3, 3.0), burst)
+
+
+def _sport(
+    rng: np.random.Generator, person: Person, duration_s: float
+) -> list[_Stroke]:
+    """Racket or throwing strokes: a wind-up, a fast swing, a slow return."""
+
+    def stroke(t0: float) -> tuple[list[_Stroke], float]:
+        direction = rng.normal(0.0, [1.0, 1.0, 0.4])
+        direction /= np.linalg.norm(direction)
+        size = float(rng.uniform(60, 140)) * _DEG
+        wind = float(rng.uniform(0.3, 0.7))
+        swing = float(rng.uniform(0.2, 0.45))
+        back = float(rng.uniform(0.5, 1.2))
+        strokes: list[_Stroke] = [
+            (t0, wind, -0.4 * size * direction),
+            (t0 + wind, swing, 1.4 * size * direction),
+            (t0 + wind + swing + 0.05, back, -1.0 * size * direction),
+        ]
+        return strokes, wind + swing + 0.05 + back
+
+    return _episodes(rng, duration_s, (0.5, 3.0), stroke)
+
+
+def _shape(
+    rng: np.random.Generator, person: Person, duration_s: float
+) -> list[_Stroke]:
+    """Shapes drawn in the air (letters, zig-zags, hooks and loops of a p)."""
+
+    def shape(t0: float) -> tuple[list[_Stroke], float]:
+        size = float(rng.uniform(20, 50)) * _DEG
+        kind = int(rng.integers(0, 3))
+        if kind == 0:  # a polyline: v, z, w, a check mark
+            n = int(rng.integers(2, 5))
+            points = [rng.normal(0.0, 1.0, 2) for _ in range(n)]
+        elif kind == 1:  # an s: two opposite half-loops
+            ph = np.linspace(0, math.pi, 5)[1:]
+            points = [np.array([np.cos(p) - 1, np.sin(p)]) for p in ph]
+            points += [np.array([-2 - np.cos(p) + 1, -np.sin(p)]) for p in ph]
+        else:  # a p / hook: a stem, then a half or three-quarter loop
+            stem = rng.uniform(1.0, 2.0)
+            arc = float(rng.uniform(0.5, 0.8)) * 2 * math.pi
+            ph = np.linspace(0, arc, 6)[1:]
+            points = [np.array([0.0, stem])]
+            points += [np.array([np.sin(p), stem - 0.5 + 0.5 * np.cos(p)]) for p in ph]
+        turn = _rotation_2d(float(rng.uniform(-math.pi, math.pi)))
+        strokes: list[_Stroke] = []
+        here = np.zeros(3)
+        t = t0
+        step = float(rng.uniform(0.15, 0.35)) * person.speed
+        for q in points:
+            target = np.array([*(turn @ q) * size, 0.0])
+            target[2] = 0.2 * float(rng.normal()) * size
+            strokes.append((t, step * 1.6, target - here))
+            here = target
+            t += step  # overlapping strokes: a flowing path
+        back = float(rng.uniform(0.4, 0.9))
+        strokes.append((t + step, back, -here))
+        return strokes, t + step + back - t0
+
+    return _episodes(rng, duration_s, (0.8, 3.0), shape)
+
+
+def _rotation_2d(angle_rad: float) -> Array:
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[c, -s], [s, c]])
+
+
+def _twist(
+    rng: np.random.Generator, person: Person, duration_s: float
+) -> list[_Stroke]:
+    """Turns of the forearm about its own axis, out and back (a door handle)."""
+
+    def twist(t0: float) -> tuple[list[_Stroke], float]:
+        size = float(rng.choice([-1.0, 1.0]) * rng.uniform(40, 120)) * _DEG
+        out = float(rng.uniform(0.25, 0.6)) * person.speed
+        hold = float(rng.uniform(0.0, 0.4))
+        back = out * float(rng.uniform(0.8, 1.4))
+        lean = rng.normal(0.0, 8.0, 2) * _DEG
+        delta = np.array([lean[0], lean[1], size])
+        return [(t0, out, delta), (t0 + out + hold, back, -delta)], out + hold + back
+
+    return _episodes(rng, duration_s, (0.5, 3.0), twist)
+
+
+def _gait(
+    rng: np.random.Generator,
+    person: Person,
+    sway: Pose,
+    duration_s: float,
+    turning: bool,
+    running: bool,
+) -> tuple[float, float, Pose, Callable[[Array], Array], Callable[[Array], Array]]:
+    """Return (elevation, roll, pose, heading, pivot) of walking or running."""
+    if running:  # the elbow bent, the forearm forward, a faster, bigger swing
+        elevation = float(rng.uniform(-35, 5)) * _DEG
+        swing = float(rng.uniform(20, 45)) * _DEG
+        f_step = float(rng.uniform(1.3, 1.6))
+        speed_m_s = float(rng.uniform(2.5, 3.5))
+        bounce_m = 0.05
+    else:  # the arm hangs
+        elevation = float(rng.uniform(-85, -65)) * _DEG
+        swing = float(rng.uniform(8, 20)) * _DEG
+        f_step = float(rng.uniform(0.8, 1.0))  # arm-swing cycles per second
+        speed_m_s = float(rng.uniform(1.0, 1.5))
+        bounce_m = 0.02
+    roll = float(rng.uniform(60, 100)) * _DEG  # watch face to the side
+    ph = float(rng.uniform(0, 2 * math.pi))
+    turn_at = float(rng.uniform(0.3, 0.6)) * duration_s
+    turn_s = float(rng.uniform(1.5, 3.0))
+    turn = float(rng.choice([-1.0, 1.0]) * rng.uniform(90, 180)) * _DEG
+
+    def walk_pose(t: Array) -> tuple[Array, Array, Array]:
+        y, lift, tw = sway(t)
+        return y, lift + swing * np.sin(2 * math.pi * f_step * t + ph), tw
+
+    def walk_heading(t: Array) -> Array:
+        base = np.full_like(t, person.heading_rad)
+        if turning:
+            base = base + turn * min_jerk((t - turn_at) / turn_s)
+        return np.asarray(base, dtype=np.float64)
+
+    def walk_pivot(t: Array) -> Array:
+        hd = walk_heading(t)
+        # Integrate the heading for the path (fine grid, then interp).
+        fine = np.linspace(t.min() - 1.0, t.max() + 1.0, 4000)
+        fh = walk_heading(fine)
+        dt = fine[1] - fine[0]
+        px = np.cumsum(speed_m_s * np.cos(fh)) * dt
+        py = np.cumsum(speed_m_s * np.sin(fh)) * dt
+        bounce = bounce_m * np.sin(2 * math.pi * 2 * f_step * t + 2 * ph)
+        sway_lat = 0.015 * np.sin(2 * math.pi * f_step * t + ph)
+        return np.stack(
+            [
+                np.interp(t, fine, px) - sway_lat * np.sin(hd),
+                np.interp(t, fine, py) + sway_lat * np.cos(hd),
+                bounce,
+            ],
+            axis=1,
+        )
+
+    return elevation, roll, walk_pose, walk_heading, walk_pivot
+
+
+#: Everyday motion kinds made of strokes, and how each draws its strokes.
+_STROKE_KINDS: dict[
+    str, Callable[[np.random.Generator, Person, float], list[_Stroke]]
+] = {"talk": _talk, "sport": _sport, "shape": _shape, "twist": _twist}
+
+
 def generate_negative(
     rng: np.random.Generator,
     person: Person,
@@ -496,48 +761,10 @@ def generate_negative(
     heading, pivot = _still_body(person)
     elevation, roll = person.elevation_rad, person.wrist_roll_rad
     pose: Pose = sway
-    if kind in ("walk", "turn"):
-        elevation = float(rng.uniform(-85, -65)) * _DEG  # the arm hangs
-        roll = float(rng.uniform(60, 100)) * _DEG  # watch face to the side
-        swing = float(rng.uniform(8, 20)) * _DEG
-        f_step = float(rng.uniform(0.8, 1.0))  # arm-swing cycles per second
-        speed_m_s = float(rng.uniform(1.0, 1.5))
-        ph = float(rng.uniform(0, 2 * math.pi))
-        turn_at = float(rng.uniform(0.3, 0.6)) * duration_s
-        turn_s = float(rng.uniform(1.5, 3.0))
-        turn = float(rng.choice([-1.0, 1.0]) * rng.uniform(90, 180)) * _DEG
-        turning = kind == "turn"
-
-        def walk_pose(t: Array) -> tuple[Array, Array, Array]:
-            y, lift, tw = sway(t)
-            return y, lift + swing * np.sin(2 * math.pi * f_step * t + ph), tw
-
-        def walk_heading(t: Array) -> Array:
-            base = np.full_like(t, person.heading_rad)
-            if turning:
-                base = base + turn * min_jerk((t - turn_at) / turn_s)
-            return np.asarray(base, dtype=np.float64)
-
-        def walk_pivot(t: Array) -> Array:
-            hd = walk_heading(t)
-            # Integrate the heading for the path (fine grid, then interp).
-            fine = np.linspace(t.min() - 1.0, t.max() + 1.0, 4000)
-            fh = walk_heading(fine)
-            dt = fine[1] - fine[0]
-            px = np.cumsum(speed_m_s * np.cos(fh)) * dt
-            py = np.cumsum(speed_m_s * np.sin(fh)) * dt
-            bounce = 0.02 * np.sin(2 * math.pi * 2 * f_step * t + 2 * ph)
-            sway_lat = 0.015 * np.sin(2 * math.pi * f_step * t + ph)
-            return np.stack(
-                [
-                    np.interp(t, fine, px) - sway_lat * np.sin(hd),
-                    np.interp(t, fine, py) + sway_lat * np.cos(hd),
-                    bounce,
-                ],
-                axis=1,
-            )
-
-        pose, heading, pivot = walk_pose, walk_heading, walk_pivot
+    if kind in ("walk", "turn", "run"):
+        elevation, roll, pose, heading, pivot = _gait(
+            rng, person, sway, duration_s, kind == "turn", kind == "run"
+        )
     elif kind == "look":
         elevation = float(rng.uniform(-85, -70)) * _DEG
         raise_s = float(rng.uniform(0.6, 1.0)) * person.speed
@@ -554,6 +781,10 @@ def generate_negative(
             return y + 0.3 * b, lift + lift_a * b, tw + twist_a * b
 
         pose = look_pose
+    elif kind in _STROKE_KINDS:
+        if kind == "talk":  # the forearm forward, elbow bent
+            elevation = float(rng.uniform(-20, 25)) * _DEG
+        pose = _strokes_pose(sway, _STROKE_KINDS[kind](rng, person, duration_s))
     else:  # idle, reach
         moves = []
         t = float(rng.uniform(0.5, 2.0))
@@ -563,17 +794,7 @@ def generate_negative(
             target = rng.normal(0.0, scale, 3) * _DEG
             moves.append((t, dur, target))
             t += dur + float(rng.uniform(1.0, 4.0))
-
-        def move_pose(tt: Array) -> tuple[Array, Array, Array]:
-            y, lift, tw = sway(tt)
-            level = np.zeros((len(tt), 3))
-            prev = np.zeros(3)
-            for start, dur, target in moves:
-                level += min_jerk((tt - start) / dur)[:, None] * (target - prev)
-                prev = target
-            return y + level[:, 0], lift + level[:, 1], tw + level[:, 2]
-
-        pose = move_pose
+        pose = _strokes_pose(sway, _to_targets(moves))
     motion = _Motion(pose, heading, pivot, elevation, roll)
     times = _sample_times(rng, duration_s, person.rate_hz)
     rows = _sensors(motion, times, person, rng)

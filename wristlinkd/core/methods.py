@@ -16,7 +16,7 @@ Registered here:
   per epoch, a refinement pass, the informative per-gesture S* (gyroscope
   rates allowed), and N and theta chosen by cross-validation by subject on
   the training data (:func:`choose_settings`).
-* ``spotter``: a small neural network over a gravity-aligned 1.6 s sliding
+* ``spotter``: a small neural network over a gravity-aligned 2.4 s sliding
   window with a null class (:mod:`wristlinkd.core.spotter`, trained by
   :mod:`wristlinkd.core.spotter_training`). Negatives whose ``source`` ends
   in ``-negative`` (deliberate non-gestures recorded like gestures, e.g.
@@ -713,7 +713,7 @@ def _adapt_spotter(base: bytes, data: TrainingData, options: Options) -> Trained
 register(
     Method(
         name="spotter",
-        summary="a small neural network over a gravity-aligned 1.6 s sliding "
+        summary="a small neural network over a gravity-aligned 2.4 s sliding "
         "window, with a null class",
         train=_train_spotter,
         load=_load_spotter,

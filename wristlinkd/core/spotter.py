@@ -14,7 +14,9 @@ of ``docs/figures/figures.toml``):
    watch's timestamps; a timestamp that does not advance is dropped, a gap
    longer than ``max_gap_ms`` restarts the stream.
 3. **A sliding window** of ``bins`` bin means (``bin_samples`` model samples
-   each, 16 x 0.1 s = 1.6 s: an out-and-back swipe lasts 1.2-1.5 s), kept in
+   each, 24 x 0.1 s = 2.4 s: an out-and-back swipe lasts 1.2-1.5 s, a circle
+   up to 2.2 s, and the network is trained to answer once the motion has
+   ended, so the window holds the whole gesture), kept in
    a preallocated ring; a new stream starts with the window filled with its
    first sample.
 4. **An ensemble of multilayer perceptrons** (ReLU, softmax over the

@@ -12,7 +12,10 @@ What training does, in order:
 3. **Augmentation** (``copies`` per gesture recording, ``negative_copies``
    per negative one): a time warp, a gain (rates scale by ``g``, linear
    acceleration by ``g**2``), a random rotation of the watch of up to
-   ``rotation_deg`` and, with ``flip_probability``, a half turn about the
+   ``rotation_deg``, a turn of up to ``roll_deg`` either way about the
+   forearm (the watch face up, tilted or to the side: measured to matter on
+   GRWD, where some people swipe with the face sideways) and, with
+   ``flip_probability``, a half turn about the
    watch's z axis (the same watch worn on the other wrist, or a band put on
    the other way round: measured to matter on GRWD).
 4. **Window labels.** A window (its last sample is the evaluation) is the
@@ -92,7 +95,8 @@ class SpotterSettings:
         copies: augmented copies per gesture recording.
         negative_copies: augmented copies per negative recording.
         flip_probability: chance a copy is turned half about the watch z axis.
-        rotation_deg: largest random rotation of a copy.
+        rotation_deg: largest random rotation of a copy (about any axis).
+        roll_deg: largest random turn of a copy about the forearm axis.
         warp_min: shortest time warp (duration factor) of a copy.
         warp_max: longest time warp of a copy.
         gain_min: smallest gain of a copy.
@@ -113,7 +117,7 @@ class SpotterSettings:
     """
 
     rate_hz: float = 50.0
-    bins: int = 16
+    bins: int = 24
     bin_samples: int = 5
     hidden: tuple[int, ...] = (128, 128)
     members: int = 3
@@ -125,11 +129,12 @@ class SpotterSettings:
     negative_copies: int = 2
     flip_probability: float = 0.5
     rotation_deg: float = 25.0
+    roll_deg: float = 90.0
     warp_min: float = 0.8
     warp_max: float = 1.25
-    gain_min: float = 0.75
-    gain_max: float = 1.3
-    before_end_s: float = 0.5
+    gain_min: float = 0.5
+    gain_max: float = 1.5
+    before_end_s: float = 0.3
     after_end_s: float = 0.3
     early_fraction: float = 0.45
     tail_fraction: float = 0.3
@@ -158,7 +163,8 @@ class SpotterSettings:
             if not (math.isfinite(v) and v > 0):
                 raise UsageError(f"{name} must be finite and > 0")
         non_negative = (
-            "l2", "rotation_deg", "before_end_s", "after_end_s", "early_fraction",
+            "l2", "rotation_deg", "roll_deg", "before_end_s", "after_end_s",
+            "early_fraction",
             "tail_fraction", "negative_weight", "merge_s", "refractory_s",
         )  # fmt: skip
         for name in non_negative:
@@ -322,6 +328,9 @@ def _augment(s: _Stream, rng: np.random.Generator, st: SpotterSettings) -> _Stre
     rot = _rotation(
         rng.normal(size=3), math.radians(rng.uniform(-1, 1) * st.rotation_deg)
     )
+    forearm = np.zeros(3)
+    forearm[st.forearm_axis] = 1.0
+    rot = _rotation(forearm, math.radians(rng.uniform(-1, 1) * st.roll_deg)) @ rot
     if rng.random() < st.flip_probability:
         rot = _HALF_TURN_Z @ rot
     lin, gyro, up = lin @ rot.T, gyro @ rot.T, up @ rot.T
