@@ -13,6 +13,7 @@ from wristlinkd.core import methods
 from wristlinkd.core.errors import DatasetError, ModelError, UsageError
 from wristlinkd.core.matcher import TemplateRecogniser
 from wristlinkd.core.methods import (
+    SPOTTER_FP_BUDGET_PER_MIN,
     SPOTTER_THRESHOLD,
     SPOTTER_THRESHOLD_GRID,
     SPOTTER_THRESHOLD_TOLERANCE,
@@ -21,13 +22,16 @@ from wristlinkd.core.methods import (
     TrainingData,
     adapt_model,
     choose_settings,
+    false_positive_kinds,
     load_recogniser,
     method_for,
     method_names,
+    pick_threshold,
     resolve,
     train_model,
 )
 from wristlinkd.core.recording import Recording
+from wristlinkd.core.scoring import Evaluation
 from wristlinkd.core.templates import TemplateSet
 from wristlinkd.core.training import correlation_params
 
@@ -319,10 +323,23 @@ def test_the_spotter_threshold_is_chosen_by_cross_validation_by_person() -> None
     assert choice["folds"] == 3
     assert choice["held_out_gestures"] == 3 * 2 * 4  # everyone held out once
     assert choice["held_out_recordings"] == 3 * 3
-    curve = {row["threshold"]: row["accuracy"] for row in choice["curve"]}
+    curve = {row["threshold"]: row for row in choice["curve"]}
     assert tuple(curve) == SPOTTER_THRESHOLD_GRID
-    best = max(curve.values())
-    within = [t for t, a in curve.items() if a >= best - SPOTTER_THRESHOLD_TOLERANCE]
+    quiet = [
+        row
+        for row in curve.values()
+        if all(
+            v <= SPOTTER_FP_BUDGET_PER_MIN[k]
+            for k, v in row["false_positives_per_min_by_kind"].items()
+        )
+    ]
+    assert quiet  # everyday motion of these test people is easy
+    best = max(row["accuracy"] for row in quiet)
+    within = [
+        row["threshold"]
+        for row in quiet
+        if row["accuracy"] >= best - SPOTTER_THRESHOLD_TOLERANCE
+    ]
     assert choice["chosen"] == max(within)
     assert any(w.startswith("choosing the threshold, fold 3/3") for w in seen)
     assert trained.report[-1].endswith(
@@ -336,6 +353,43 @@ def test_the_spotter_threshold_is_chosen_by_cross_validation_by_person() -> None
     again = json.loads(given.model)
     assert again["members"] == doc["members"]
     assert again["training"]["threshold_choice"]["rule"] == "given"
+
+
+def _curve_point(correct: int, fp: dict[str, tuple[int, float]]) -> Evaluation:
+    """An evaluation with ``correct`` of 10 up gestures and these false positives."""
+    confusion = np.zeros((5, 6), dtype=np.int64)
+    confusion[0, 0] = correct
+    confusion[0, -1] = 10 - correct
+    return Evaluation(
+        classes=("up", "down", "left", "right", "circle"),
+        columns=("up", "down", "left", "right", "circle", "none"),
+        confusion=confusion,
+        fp_count={s: n for s, (n, _) in fp.items()},
+        fp_minutes={s: m for s, (_, m) in fp.items()},
+    )
+
+
+def test_the_threshold_keeps_the_false_positive_budget() -> None:
+    """The most accurate threshold is passed over when it breaks a budget; with
+    none within budget the quietest is taken."""
+    loud = {"grwd-negative": (10, 10.0), "geotec": (0, 10.0)}  # 1 / min deliberate
+    quiet = {"grwd-negative": (4, 10.0), "geotec": (1, 10.0)}  # 0.4 and 0.1 / min
+    curve = [
+        (0.5, _curve_point(10, loud)),
+        (0.8, _curve_point(8, quiet)),
+        (0.9, _curve_point(7, quiet)),
+    ]
+    assert pick_threshold(curve) == 0.8
+    assert false_positive_kinds(curve[0][1]) == {"deliberate": 1.0, "everyday": 0.0}
+    assert (
+        pick_threshold([(0.5, _curve_point(10, loud)), (0.7, _curve_point(9, loud))])
+        == 0.7
+    )
+    assert (
+        pick_threshold([(0.6, _curve_point(9, {}))]) == 0.6
+    )  # no negatives: no budget
+    with pytest.raises(UsageError):
+        pick_threshold([])
 
 
 def test_nested_cross_validation_chooses_on_the_training_folds_only() -> None:

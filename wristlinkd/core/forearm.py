@@ -596,12 +596,12 @@ def _sport(
         direction /= np.linalg.norm(direction)
         size = float(rng.uniform(60, 140)) * _DEG
         wind = float(rng.uniform(0.3, 0.7))
-        swing = float(rng.uniform(0.2, 0.45))
+        swing = float(rng.uniform(0.25, 0.5))
         back = float(rng.uniform(0.5, 1.2))
         strokes: list[_Stroke] = [
-            (t0, wind, -0.4 * size * direction),
-            (t0 + wind, swing, 1.4 * size * direction),
-            (t0 + wind + swing + 0.05, back, -1.0 * size * direction),
+            (t0, wind, -0.3 * size * direction),
+            (t0 + wind, swing, 1.0 * size * direction),
+            (t0 + wind + swing + 0.05, back, -0.7 * size * direction),
         ]
         return strokes, wind + swing + 0.05 + back
 
@@ -633,7 +633,7 @@ def _shape(
         strokes: list[_Stroke] = []
         here = np.zeros(3)
         t = t0
-        step = float(rng.uniform(0.15, 0.35)) * person.speed
+        step = float(rng.uniform(0.25, 0.5)) * person.speed
         for q in points:
             target = np.array([*(turn @ q) * size, 0.0])
             target[2] = 0.2 * float(rng.normal()) * size
@@ -659,7 +659,7 @@ def _twist(
 
     def twist(t0: float) -> tuple[list[_Stroke], float]:
         size = float(rng.choice([-1.0, 1.0]) * rng.uniform(40, 120)) * _DEG
-        out = float(rng.uniform(0.25, 0.6)) * person.speed
+        out = float(rng.uniform(0.35, 0.8)) * person.speed
         hold = float(rng.uniform(0.0, 0.4))
         back = out * float(rng.uniform(0.8, 1.4))
         lean = rng.normal(0.0, 8.0, 2) * _DEG
@@ -686,7 +686,7 @@ def _gait(
         bounce_m = 0.05
     else:  # the arm hangs
         elevation = float(rng.uniform(-85, -65)) * _DEG
-        swing = float(rng.uniform(8, 20)) * _DEG
+        swing = float(rng.uniform(10, 30)) * _DEG
         f_step = float(rng.uniform(0.8, 1.0))  # arm-swing cycles per second
         speed_m_s = float(rng.uniform(1.0, 1.5))
         bounce_m = 0.02

@@ -77,6 +77,8 @@ __all__ = [
     "at_threshold",
     "choose_settings",
     "choose_spotter_threshold",
+    "false_positive_kinds",
+    "pick_threshold",
     "load_recogniser",
     "method_for",
     "method_names",
@@ -505,12 +507,17 @@ register(
 SPOTTER_THRESHOLD = 0.7
 #: The thresholds the nested choice tries.
 SPOTTER_THRESHOLD_GRID: tuple[float, ...] = (
-    0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95, 0.97, 0.99,
+    0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.9, 0.93, 0.95, 0.97, 0.98, 0.99,
 )  # fmt: skip
 #: Folds (by person) of the nested threshold choice.
 SPOTTER_THRESHOLD_FOLDS = 3
 #: Accuracy the chosen threshold may give up against the best one.
 SPOTTER_THRESHOLD_TOLERANCE = 0.005
+#: False positives per minute the chosen threshold may give on the held-out
+#: training people (issue 20's goals): deliberate non-command motion
+#: (negatives whose source ends in :data:`HARD_NEGATIVE_SUFFIX`) and
+#: everyday motion (every other negative source).
+SPOTTER_FP_BUDGET_PER_MIN: Mapping[str, float] = {"deliberate": 0.5, "everyday": 0.1}
 #: Option -> how it sets :class:`SpotterSettings` (counts are rounded).
 _SPOTTER_OPTIONS: dict[str, Callable[[float], dict[str, object]]] = {
     "threshold": lambda v: {"threshold": float(v)},
@@ -583,8 +590,12 @@ class ThresholdChoice:
             "training data only (each fold's spotter trained on the other "
             "folds, its probability trace streamed once over its held-out "
             "gestures and negatives, every threshold applied to the trace); "
-            "the highest threshold whose pooled accuracy is within "
-            f"{100 * SPOTTER_THRESHOLD_TOLERANCE:g} points of the best",
+            "among the thresholds whose pooled false positives per minute stay "
+            "within "
+            + ", ".join(f"{v:g} ({k})" for k, v in SPOTTER_FP_BUDGET_PER_MIN.items())
+            + ", the highest whose pooled accuracy is within "
+            f"{100 * SPOTTER_THRESHOLD_TOLERANCE:g} points of their best (none "
+            "within: the highest tried)",
             "folds": self.folds,
             "held_out_gestures": self.curve[0][1].gestures,
             "held_out_recordings": self.curve[0][1].recordings,
@@ -595,6 +606,9 @@ class ThresholdChoice:
                     "false_negative_rate": round(e.false_negative_rate, 4),
                     "false_positives_per_min": {
                         k: round(v, 3) for k, v in e.false_positives_per_min().items()
+                    },
+                    "false_positives_per_min_by_kind": {
+                        k: round(v, 3) for k, v in false_positive_kinds(e).items()
                     },
                 }
                 for theta, e in self.curve
@@ -646,11 +660,51 @@ def choose_spotter_threshold(
         for theta, results in pooled.items():
             results += at(theta)
     curve = tuple((t, evaluate_results(pooled[t])) for t in SPOTTER_THRESHOLD_GRID)
-    best = max(e.accuracy for _, e in curve)
-    chosen = max(
-        t for t, e in curve if e.accuracy >= best - SPOTTER_THRESHOLD_TOLERANCE
-    )
-    return ThresholdChoice(chosen, curve, folds)
+    return ThresholdChoice(pick_threshold(curve), curve, folds)
+
+
+def false_positive_kinds(evaluation: Evaluation) -> dict[str, float]:
+    """Return pooled false positives per minute by kind of negative source.
+
+    Kinds are those of :data:`SPOTTER_FP_BUDGET_PER_MIN`: ``deliberate`` for
+    sources ending in :data:`HARD_NEGATIVE_SUFFIX`, ``everyday`` for the
+    rest; a kind with no minutes streamed is left out.
+    """
+    counts: dict[str, float] = {}
+    minutes: dict[str, float] = {}
+    for source, m in evaluation.fp_minutes.items():
+        kind = "deliberate" if source.endswith(HARD_NEGATIVE_SUFFIX) else "everyday"
+        counts[kind] = counts.get(kind, 0.0) + evaluation.fp_count.get(source, 0)
+        minutes[kind] = minutes.get(kind, 0.0) + m
+    return {k: counts[k] / m for k, m in minutes.items() if m > 0}
+
+
+def pick_threshold(curve: Sequence[tuple[float, Evaluation]]) -> float:
+    """Return the threshold the nested choice takes from a held-out curve.
+
+    Among the thresholds whose false positives stay within
+    :data:`SPOTTER_FP_BUDGET_PER_MIN` (per kind, pooled; a kind not streamed
+    is no constraint), the highest whose accuracy is within
+    :data:`SPOTTER_THRESHOLD_TOLERANCE` of the best of them; when none stays
+    within the budget, the highest threshold tried (the quietest).
+
+    Raises:
+        UsageError: for an empty curve.
+    """
+    if not curve:
+        raise UsageError("an empty threshold curve")
+    within = [
+        (t, e)
+        for t, e in curve
+        if all(
+            rate <= SPOTTER_FP_BUDGET_PER_MIN[kind]
+            for kind, rate in false_positive_kinds(e).items()
+        )
+    ]
+    if not within:
+        return max(t for t, _ in curve)
+    best = max(e.accuracy for _, e in within)
+    return max(t for t, e in within if e.accuracy >= best - SPOTTER_THRESHOLD_TOLERANCE)
 
 
 def _train_spotter(
