@@ -45,6 +45,14 @@ only the decision threshold changed (the same fold models; no retraining)
 and reports accuracy and false positives per minute at each: the trade-off
 to choose a threshold from (--plot-thresholds draws it).
 
+Unintended state changes per minute, per state: every false detection (a
+negative recording's, a gesture recording's extra or wrong-class one) is
+handed to the real interaction machine resting in each state (Autonomous,
+Hovering, Teleoperated, Fly up, Fly down); a gesture the machine refuses
+costs nothing, one it accepts is counted. Given with the default machine
+settings (flips disabled) and with flips enabled (--json:
+unintended_state_changes).
+
 examples:
   wristlinkd evaluate --templates me.json my-test.csv
   wristlinkd evaluate --method paper --cv-subjects 5 \\
