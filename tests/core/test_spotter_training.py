@@ -210,7 +210,16 @@ def test_adapting_fine_tunes_the_later_layers_towards_one_person() -> None:
     assert adapted["events_unknown_label"] == 1
     assert adapted["windows_per_class"]["up"] > 0
     assert adapted["windows_per_class"]["down"] == 0
+    assert adapted["frozen_layers"] == 1
     assert "1 recordings" in a.report[0]
+    # frozen=2: only the last layer moves; more than there are: still the last.
+    for frozen in (2, 5):
+        c = adapt_spotter(base.model, [other], rng, epochs=1, copies=0, frozen=frozen)
+        for n0, n2 in zip(
+            m0.members, SpotterModel.from_bytes(c.model).members, strict=True
+        ):
+            np.testing.assert_array_equal(n2.weights[1], n0.weights[1])
+            assert not np.array_equal(n2.weights[-1], n0.weights[-1])
 
 
 def test_adapting_a_single_layer_network_tunes_that_layer() -> None:
@@ -237,5 +246,7 @@ def test_adapting_needs_gesture_windows_and_a_spotter_base() -> None:
         adapt_spotter(base, [rec], rng)
     with pytest.raises(UsageError):
         adapt_spotter(base, [session(rng, ["up"])], rng, epochs=0)
+    with pytest.raises(UsageError, match="frozen"):
+        adapt_spotter(base, [session(rng, ["up"])], rng, frozen=-1)
     with pytest.raises(ModelError):
         adapt_spotter(b'{"format": "wristlinkd-model"}', [rec], rng)

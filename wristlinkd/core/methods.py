@@ -751,6 +751,10 @@ def _retune_spotter(model: bytes, threshold: float) -> bytes:
     return replace(SpotterModel.from_bytes(model), threshold=threshold).to_bytes()
 
 
+#: Layers of each network personalisation keeps as they are (``adapt_frozen``).
+ADAPT_FROZEN_LAYERS = 1
+
+
 def _adapt_spotter(base: bytes, data: TrainingData, options: Options) -> TrainedModel:
     seed = options.get("seed", 0.0)
     if not math.isfinite(seed):
@@ -760,6 +764,7 @@ def _adapt_spotter(base: bytes, data: TrainingData, options: Options) -> Trained
         data.gestures,
         np.random.default_rng(abs(round(seed))),
         epochs=round(options.get("adapt_epochs", 8.0)),
+        frozen=round(options.get("adapt_frozen", float(ADAPT_FROZEN_LAYERS))),
     )
     return TrainedModel(out.model, out.report)
 
@@ -772,7 +777,7 @@ register(
         train=_train_spotter,
         load=_load_spotter,
         adapt=_adapt_spotter,
-        options=(*_SPOTTER_OPTIONS, "seed", "adapt_epochs"),
+        options=(*_SPOTTER_OPTIONS, "seed", "adapt_epochs", "adapt_frozen"),
         retune=_retune_spotter,
         trace=spotter_at_threshold,
     )

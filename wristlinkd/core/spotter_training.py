@@ -615,22 +615,27 @@ def adapt_spotter(
     copies: int = 4,
     learning_rate: float = 3e-4,
     progress: Progress = _no_progress,
+    frozen: int = 1,
 ) -> TrainedSpotter:
     """Personalise a spotter with one person's labelled repetitions.
 
     The person's recordings give gesture windows and, from the time around
     the gestures, null windows (augmented ``copies`` times, as in training);
-    in every member of the ensemble the first layer stays as it is (the
-    base's features), the later layers are fine-tuned from the base's
-    weights by Adam, the weight decay pulling towards the base's weights (so
-    a few repetitions bend the base model rather than replace it). Events
-    whose label the base does not know are skipped (reported).
+    in every member of the ensemble the first ``frozen`` layers stay as they
+    are (the base's features; at least the last layer is tuned), the later
+    layers are fine-tuned from the base's weights by Adam, the weight decay
+    pulling towards the base's weights (so a few repetitions bend the base
+    model rather than replace it). Events whose label the base does not know
+    are skipped (reported).
 
     Raises:
         ModelError: if ``base`` is not a spotter model file.
         DatasetError: if no repetition leaves a gesture window.
-        UsageError: for ``epochs < 1``, ``copies < 0`` or a bad rate.
+        UsageError: for ``epochs < 1``, ``copies < 0``, ``frozen < 0`` or a
+            bad rate.
     """
+    if frozen < 0:
+        raise UsageError("frozen must be >= 0")
     m = SpotterModel.from_bytes(base)
     st = SpotterSettings(
         rate_hz=m.rate_hz,
@@ -665,9 +670,11 @@ def adapt_spotter(
     members: list[Network] = []
     losses: list[float] = []
     for k, net in enumerate(m.members):
-        # The base's first layer (standardisation folded in) gives the features.
-        first = 1 if len(net.weights) > 1 else 0
-        h = np.maximum(x @ net.weights[0] + net.biases[0], 0.0) if first else x
+        # The base's first layers (standardisation folded in) give the features.
+        first = min(frozen, len(net.weights) - 1)
+        h = x
+        for i in range(first):
+            h = np.maximum(h @ net.weights[i] + net.biases[i], 0.0)
         sizes = [h.shape[1], *(wt.shape[1] for wt in net.weights[first:])]
         ws, bs, loss = _fit(
             h.astype(np.float32),
@@ -692,6 +699,7 @@ def adapt_spotter(
         "events_skipped_no_motion": len(skipped),
         "epochs": epochs,
         "copies": copies,
+        "frozen_layers": frozen,
         "final_loss": round(loss, 6),
     }
     adapted = replace(m, members=tuple(members), training=training)
