@@ -751,8 +751,13 @@ def _retune_spotter(model: bytes, threshold: float) -> bytes:
     return replace(SpotterModel.from_bytes(model), threshold=threshold).to_bytes()
 
 
-#: Layers of each network personalisation keeps as they are (``adapt_frozen``).
-ADAPT_FROZEN_LAYERS = 1
+#: Layers of each network personalisation keeps as they are (``adapt_frozen``):
+#: all but the last. Chosen while developing on two leave-people-out folds
+#: of GRWD (an exploration, not a figure of this repository): tuning the
+#: last two layers as well bent the cross-user model away from the person's
+#: later repetitions more often and added extra detections. README "Figures"
+#: measures the choice (``--adapt-reps``).
+ADAPT_FROZEN_LAYERS = 2
 
 
 def _adapt_spotter(base: bytes, data: TrainingData, options: Options) -> TrainedModel:
