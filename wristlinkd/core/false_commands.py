@@ -71,7 +71,7 @@ RESTING_STATES: tuple[State, ...] = (
     State.FLY_DOWN,
 )
 #: The source under which gesture recordings' false commands are counted.
-IN_GESTURE_RECORDINGS = "in gesture recordings"
+IN_GESTURE_RECORDINGS = "gesture-recordings"
 _ON_GROUND = VehicleTelemetry(
     height_m=0.0, yaw_rad=0.0, link_ok=True, ready=True, ready_reason=""
 )
