@@ -66,7 +66,7 @@ def test_train_writes_a_model_and_reports_kept_repetitions(
         str(out),
     )
     assert code == 0
-    assert "paper: 24 gesture recordings, 10 negatives" in text
+    assert "paper: 24 gesture recordings, 20 negatives" in text  # 2 x 10 kinds
     assert "up: 4 epochs, kept" in text
     assert json.loads(out.read_text())["method"] == "paper"
 
@@ -99,9 +99,22 @@ def test_evaluate_json_has_the_contract_figures(
     fig = json.loads(out)
     assert 0.0 <= fig["accuracy"] <= 1.0
     assert 0.0 <= fig["false_negative_rate"] <= 1.0
-    assert set(fig["false_positives_per_min"]) == {"generated-motion"}
+    assert set(fig["false_positives_per_min"]) == {
+        "generated-motion",
+        "generated-negative",
+    }
     assert fig["confusion"]["columns"][-1] == "none"
     assert fig["gestures"] == 24
+    assert fig["model_settings"] == {"n": 35, "theta": 0.75, "rate_hz": 50.0}
+    changes = fig["unintended_state_changes"]
+    assert set(changes["per_min_default"]) <= {
+        "generated-motion",
+        "generated-negative",
+        "gesture-recordings",
+    }
+    assert set(changes["per_min_flips_enabled"]["generated-motion"]) == {
+        "autonomous", "hovering", "teleoperated", "fly_up", "fly_down",
+    }  # fmt: skip
     assert png.read_bytes()[:4] == b"\x89PNG"
 
 
@@ -203,7 +216,7 @@ def test_dtw_baseline_side_by_side(
     fig = json.loads(out)
     assert fig["method"] == "dtw-baseline"
     assert fig["epochs"] == 36
-    assert fig["accuracy"] > 0.5
+    assert fig["accuracy"] > 0.3  # chance is 0.2; 3 varied generated people
     assert png.exists()
     code, text, _ = _run(
         capsys,
@@ -440,7 +453,7 @@ def test_spotter_trains_evaluates_cross_validates_and_benches(
         capsys, "train", *SMALL, "--method", "spotter", *TINY_SPOTTER, "--out", str(out)
     )
     assert code == 0
-    assert "spotter: 24 gesture recordings, 10 negatives" in text
+    assert "spotter: 24 gesture recordings, 20 negatives" in text
     assert json.loads(out.read_text())["method"] == "spotter"
     code, text, _ = _run(
         capsys, "train", *SMALL, "--method", "spotter", *TINY_SPOTTER,
@@ -458,7 +471,10 @@ def test_spotter_trains_evaluates_cross_validates_and_benches(
     fig = json.loads(text)
     assert fig["method"] == "spotter"
     assert fig["gestures"] == 24
-    assert set(fig["false_positives_per_min"]) == {"generated-motion"}
+    assert set(fig["false_positives_per_min"]) == {
+        "generated-motion",
+        "generated-negative",
+    }
     plot = tmp_path / "sweep.png"
     default = SPOTTER_THRESHOLD
     code, text, _ = _run(

@@ -402,6 +402,7 @@ def _stream(
         streamed = results
         figures = ev.to_json()
         figures["model"] = args.templates or "(starter)"
+        figures["model_settings"] = _settings(model)
         base_for = _same_model(model)
         runs = [(model, [*data.gestures, *data.negatives])]
     figures["method"] = method
