@@ -4,7 +4,8 @@
 bench latency --json``, ``bench-latency-profile.json`` one of ``wristlinkd
 bench latency --profile DIR --json`` and ``bench-watches.json`` one of
 ``wristlinkd bench watches --json``; the README section "CPU per sample and
-latency" quotes them, row by row.
+latency" quotes them, row by row. They are figure records of
+``scripts/figures`` (``docs/figures/figures.toml`` names their commands).
 """
 
 from __future__ import annotations
@@ -42,8 +43,8 @@ def section() -> str:
 
 
 def load(name: str) -> Any:
-    """Return one figures file."""
-    return json.loads((FIGURES / name).read_text())
+    """Return what the bench printed, from its figure record (scripts/figures)."""
+    return json.loads((FIGURES / name).read_text())["output"]
 
 
 def latency_row(run: int, f: dict[str, Any]) -> str:

@@ -20,7 +20,7 @@ from wristlinkd.core.errors import DatasetError, ExitCode, ModelError
 if TYPE_CHECKING:
     from wristlinkd.core.methods import Progress
     from wristlinkd.core.recording import Recording
-    from wristlinkd.core.scoring import Evaluation
+    from wristlinkd.core.scoring import Evaluation, StreamResult
 
 HELP = "stream recordings through the online recogniser and score it"
 DESCRIPTION = """\
@@ -44,6 +44,14 @@ both. --thresholds T,T... streams the same held-out recordings again with
 only the decision threshold changed (the same fold models; no retraining)
 and reports accuracy and false positives per minute at each: the trade-off
 to choose a threshold from (--plot-thresholds draws it).
+
+Unintended state changes per minute, per state: every false detection (a
+negative recording's, a gesture recording's extra or wrong-class one) is
+handed to the real interaction machine resting in each state (Autonomous,
+Hovering, Teleoperated, Fly up, Fly down); a gesture the machine refuses
+costs nothing, one it accepts is counted. Given with the default machine
+settings (flips disabled) and with flips enabled (--json:
+unintended_state_changes).
 
 examples:
   wristlinkd evaluate --templates me.json my-test.csv
@@ -333,6 +341,7 @@ def _stream(
     import numpy as np
 
     from wristlinkd.core import crossval, methods
+    from wristlinkd.core.false_commands import unintended_state_changes
     from wristlinkd.core.scoring import evaluate_results, stream
     from wristlinkd.datasets.models import read_model, starter_model
 
@@ -354,6 +363,7 @@ def _stream(
             prog,
         )
         ev = cv.evaluation
+        streamed: Sequence[StreamResult] = cv.results
         figures = ev.to_json()
         figures["folds"] = [
             {
@@ -389,12 +399,16 @@ def _stream(
             results.append(stream(recogniser, rec))
             prog(i + 1, total, "streaming")
         ev = evaluate_results(results)
+        streamed = results
         figures = ev.to_json()
         figures["model"] = args.templates or "(starter)"
+        figures["model_settings"] = _settings(model)
         base_for = _same_model(model)
         runs = [(model, [*data.gestures, *data.negatives])]
     figures["method"] = method
-    text = ev.render()
+    changes = unintended_state_changes(streamed)
+    figures["unintended_state_changes"] = changes.to_json()
+    text = ev.render() + "\n\n" + changes.render()
     sweep: _Sweep = ()
     if thresholds:
         sweep = crossval.sweep_thresholds(method, runs, thresholds, prog)

@@ -16,7 +16,7 @@ Registered here:
   per epoch, a refinement pass, the informative per-gesture S* (gyroscope
   rates allowed), and N and theta chosen by cross-validation by person on
   the training data (:func:`choose_settings`).
-* ``spotter``: a small neural network over a gravity-aligned 1.6 s sliding
+* ``spotter``: a small neural network over a gravity-aligned 2.4 s sliding
   window with a null class (:mod:`wristlinkd.core.spotter`, trained by
   :mod:`wristlinkd.core.spotter_training`). Negatives whose ``source`` ends
   in ``-negative`` (deliberate non-gestures recorded like gestures, e.g.
@@ -77,10 +77,12 @@ __all__ = [
     "at_threshold",
     "choose_settings",
     "choose_spotter_threshold",
+    "false_positive_kinds",
     "load_recogniser",
     "method_for",
     "method_names",
     "no_progress",
+    "pick_threshold",
     "prefixed",
     "register",
     "resolve",
@@ -505,12 +507,17 @@ register(
 SPOTTER_THRESHOLD = 0.7
 #: The thresholds the nested choice tries.
 SPOTTER_THRESHOLD_GRID: tuple[float, ...] = (
-    0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95, 0.97, 0.99,
+    0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.9, 0.93, 0.95, 0.97, 0.98, 0.99,
 )  # fmt: skip
 #: Folds (by person) of the nested threshold choice.
 SPOTTER_THRESHOLD_FOLDS = 3
 #: Accuracy the chosen threshold may give up against the best one.
 SPOTTER_THRESHOLD_TOLERANCE = 0.005
+#: False positives per minute the chosen threshold may give on the held-out
+#: training people (issue 20's goals): deliberate non-command motion
+#: (negatives whose source ends in :data:`HARD_NEGATIVE_SUFFIX`) and
+#: everyday motion (every other negative source).
+SPOTTER_FP_BUDGET_PER_MIN: Mapping[str, float] = {"deliberate": 0.5, "everyday": 0.1}
 #: Option -> how it sets :class:`SpotterSettings` (counts are rounded).
 _SPOTTER_OPTIONS: dict[str, Callable[[float], dict[str, object]]] = {
     "threshold": lambda v: {"threshold": float(v)},
@@ -583,8 +590,12 @@ class ThresholdChoice:
             "training data only (each fold's spotter trained on the other "
             "folds, its probability trace streamed once over its held-out "
             "gestures and negatives, every threshold applied to the trace); "
-            "the highest threshold whose pooled accuracy is within "
-            f"{100 * SPOTTER_THRESHOLD_TOLERANCE:g} points of the best",
+            "among the thresholds whose pooled false positives per minute stay "
+            "within "
+            + ", ".join(f"{v:g} ({k})" for k, v in SPOTTER_FP_BUDGET_PER_MIN.items())
+            + ", the highest whose pooled accuracy is within "
+            f"{100 * SPOTTER_THRESHOLD_TOLERANCE:g} points of their best (none "
+            "within: the highest tried)",
             "folds": self.folds,
             "held_out_gestures": self.curve[0][1].gestures,
             "held_out_recordings": self.curve[0][1].recordings,
@@ -595,6 +606,9 @@ class ThresholdChoice:
                     "false_negative_rate": round(e.false_negative_rate, 4),
                     "false_positives_per_min": {
                         k: round(v, 3) for k, v in e.false_positives_per_min().items()
+                    },
+                    "false_positives_per_min_by_kind": {
+                        k: round(v, 3) for k, v in false_positive_kinds(e).items()
                     },
                 }
                 for theta, e in self.curve
@@ -646,11 +660,51 @@ def choose_spotter_threshold(
         for theta, results in pooled.items():
             results += at(theta)
     curve = tuple((t, evaluate_results(pooled[t])) for t in SPOTTER_THRESHOLD_GRID)
-    best = max(e.accuracy for _, e in curve)
-    chosen = max(
-        t for t, e in curve if e.accuracy >= best - SPOTTER_THRESHOLD_TOLERANCE
-    )
-    return ThresholdChoice(chosen, curve, folds)
+    return ThresholdChoice(pick_threshold(curve), curve, folds)
+
+
+def false_positive_kinds(evaluation: Evaluation) -> dict[str, float]:
+    """Return pooled false positives per minute by kind of negative source.
+
+    Kinds are those of :data:`SPOTTER_FP_BUDGET_PER_MIN`: ``deliberate`` for
+    sources ending in :data:`HARD_NEGATIVE_SUFFIX`, ``everyday`` for the
+    rest; a kind with no minutes streamed is left out.
+    """
+    counts: dict[str, float] = {}
+    minutes: dict[str, float] = {}
+    for source, m in evaluation.fp_minutes.items():
+        kind = "deliberate" if source.endswith(HARD_NEGATIVE_SUFFIX) else "everyday"
+        counts[kind] = counts.get(kind, 0.0) + evaluation.fp_count.get(source, 0)
+        minutes[kind] = minutes.get(kind, 0.0) + m
+    return {k: counts[k] / m for k, m in minutes.items() if m > 0}
+
+
+def pick_threshold(curve: Sequence[tuple[float, Evaluation]]) -> float:
+    """Return the threshold the nested choice takes from a held-out curve.
+
+    Among the thresholds whose false positives stay within
+    :data:`SPOTTER_FP_BUDGET_PER_MIN` (per kind, pooled; a kind not streamed
+    is no constraint), the highest whose accuracy is within
+    :data:`SPOTTER_THRESHOLD_TOLERANCE` of the best of them; when none stays
+    within the budget, the highest threshold tried (the quietest).
+
+    Raises:
+        UsageError: for an empty curve.
+    """
+    if not curve:
+        raise UsageError("an empty threshold curve")
+    within = [
+        (t, e)
+        for t, e in curve
+        if all(
+            rate <= SPOTTER_FP_BUDGET_PER_MIN[kind]
+            for kind, rate in false_positive_kinds(e).items()
+        )
+    ]
+    if not within:
+        return max(t for t, _ in curve)
+    best = max(e.accuracy for _, e in within)
+    return max(t for t, e in within if e.accuracy >= best - SPOTTER_THRESHOLD_TOLERANCE)
 
 
 def _train_spotter(
@@ -697,6 +751,15 @@ def _retune_spotter(model: bytes, threshold: float) -> bytes:
     return replace(SpotterModel.from_bytes(model), threshold=threshold).to_bytes()
 
 
+#: Layers of each network personalisation keeps as they are (``adapt_frozen``):
+#: all but the last. Chosen while developing on two leave-people-out folds
+#: of GRWD (an exploration, not a figure of this repository): tuning the
+#: last two layers as well bent the cross-user model away from the person's
+#: later repetitions more often and added extra detections. README "Figures"
+#: measures the choice (``--adapt-reps``).
+ADAPT_FROZEN_LAYERS = 2
+
+
 def _adapt_spotter(base: bytes, data: TrainingData, options: Options) -> TrainedModel:
     seed = options.get("seed", 0.0)
     if not math.isfinite(seed):
@@ -706,6 +769,7 @@ def _adapt_spotter(base: bytes, data: TrainingData, options: Options) -> Trained
         data.gestures,
         np.random.default_rng(abs(round(seed))),
         epochs=round(options.get("adapt_epochs", 8.0)),
+        frozen=round(options.get("adapt_frozen", float(ADAPT_FROZEN_LAYERS))),
     )
     return TrainedModel(out.model, out.report)
 
@@ -713,12 +777,12 @@ def _adapt_spotter(base: bytes, data: TrainingData, options: Options) -> Trained
 register(
     Method(
         name="spotter",
-        summary="a small neural network over a gravity-aligned 1.6 s sliding "
+        summary="a small neural network over a gravity-aligned 2.4 s sliding "
         "window, with a null class",
         train=_train_spotter,
         load=_load_spotter,
         adapt=_adapt_spotter,
-        options=(*_SPOTTER_OPTIONS, "seed", "adapt_epochs"),
+        options=(*_SPOTTER_OPTIONS, "seed", "adapt_epochs", "adapt_frozen"),
         retune=_retune_spotter,
         trace=spotter_at_threshold,
     )
