@@ -141,3 +141,21 @@ def test_readiness_is_forgotten_when_the_link_drops() -> None:
     assert t.readiness()[0]
     t.forget_readiness()
     assert t.readiness() == (False, "waiting for position")
+
+
+def test_the_home_current_now_comes_with_every_global_position() -> None:
+    """GLOBAL_POSITION_INT's alt - relative_alt is the home as PX4 has it now.
+
+    PX4 moves its home while disarmed and sets it again where it arms
+    (measured: 0.5 m apart), so the take-off's AMSL altitude uses this, taken
+    after arming, rather than an older HOME_POSITION.
+    """
+    t = TelemetryTracker(Autopilot.PX4)
+    assert (t.global_home_amsl_m, t.global_time_s) == (None, float("-inf"))
+    t.update(
+        CODEC.home_position_encode(0, 0, 32650, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0), 1.0
+    )
+    t.update(CODEC.global_position_int_encode(0, 0, 0, 32460, 10, 0, 0, 0, 0), 2.5)
+    assert t.global_home_amsl_m == 32.45
+    assert t.global_time_s == 2.5
+    assert t.home_amsl_m == 32.65  # HOME_POSITION, as sent

@@ -12,9 +12,14 @@ through MAVSDK).
 What the autopilots need (FIRMWARE-NOTES.md, issue 5), enforced here:
 
 * at least 1 s of setpoints before any switch into GUIDED / OFFBOARD;
-* a take-off is reported only once the vehicle is at the height and no
-  longer climbing; ArduCopter takes off without our setpoints (a velocity
-  setpoint ends GUIDED's take-off sub-mode, ``mode_guided.cpp``);
+* a take-off is reported only once the firmware says it is over: in the air
+  (EXTENDED_SYS_STATE), no longer climbing, at the height (ArduCopter), or
+  after PX4's own AUTO.TAKEOFF -> AUTO.LOITER, with a height tolerance that
+  survives PX4's estimator (measured on PX4 v1.14 SIH: it hovers 0.4-1 m
+  below the request). PX4's take-off altitude is AMSL: it is computed from
+  the home PX4 sets when it arms. ArduCopter takes off without our
+  setpoints (a velocity setpoint ends GUIDED's take-off sub-mode,
+  ``mode_guided.cpp``);
 * the POSITION_TARGET_LOCAL_NED echo is checked against what was sent
   (ArduCopter silently holds on a setpoint it cannot use);
 * heartbeat loss within ``heartbeat_timeout_s``; telemetry is asked for
@@ -57,7 +62,10 @@ from wristlinkd.adapters.vehicle.base import (
     flu_to_body_ned,
 )
 from wristlinkd.adapters.vehicle.tlog import TlogWriter
-from wristlinkd.adapters.vehicle.tracking import TelemetryTracker
+from wristlinkd.adapters.vehicle.tracking import (
+    MAV_LANDED_STATE_IN_AIR,
+    TelemetryTracker,
+)
 from wristlinkd.adapters.vehicle.transport import Transport, open_transport
 from wristlinkd.core.effects import Flip, Hold, Land, SetpointFlu, Takeoff
 from wristlinkd.core.endpoints import Scheme
@@ -137,6 +145,16 @@ _TAKEOFF_MARGIN_M = 0.25
 _TAKEOFF_MARGIN_RATIO = 0.1
 #: ...once it climbs slower than this.
 _TAKEOFF_SETTLED_M_S = 0.3
+#: Once PX4 has flown AUTO.TAKEOFF -> AUTO.LOITER by itself, its height may
+#: be this far below the request: it ends the take-off within
+#: NAV_MC_ALT_RAD (0.8 m) and holds there, it sets its home again where it
+#: detects the take-off (0.2 m up), and its estimate drifts by tenths of a
+#: metre (measured on PX4 v1.14 SIH: 1.5-2.1 m for 2.5 m). The firmware's word
+#: ends the take-off; the height only has to be at least the larger of
+#: ``target - _TAKEOFF_DRIFT_M`` and half the target.
+_TAKEOFF_DRIFT_M = 1.5
+#: How long to wait after arming for telemetry carrying the new home.
+_FRESH_HOME_WAIT_S = 1.0
 
 
 class StepFailed(Exception):
@@ -657,10 +675,27 @@ class LinkEngine:
     async def _loiter_mode(self) -> None:
         await self._set_mode(PX4_AUTO_LOITER if self._px4 else self._guided)
 
-    async def _takeoff_command(self, height_m: float) -> None:
+    async def _takeoff_command(
+        self, height_m: float, *, armed_s: float | None = None
+    ) -> None:
         if self._px4:
-            home = self._tracker.home_amsl_m
-            # PX4's NAV_TAKEOFF altitude is AMSL; NaN: MIS_TAKEOFF_ALT.
+            # PX4's NAV_TAKEOFF altitude is AMSL (NaN: MIS_TAKEOFF_ALT). PX4
+            # moves its home while disarmed and sets it again where it arms
+            # (half a metre apart on SIH): take the home current now, from a
+            # GLOBAL_POSITION_INT that came after the arming.
+            t = self._tracker
+            if armed_s is not None:
+                with contextlib.suppress(StepFailed):
+                    await self._until(
+                        lambda: t.global_time_s > armed_s,
+                        _FRESH_HOME_WAIT_S,
+                        "for the home set at arming",
+                    )
+            home = (
+                t.global_home_amsl_m
+                if t.global_home_amsl_m is not None
+                else (t.home_amsl_m)
+            )
             amsl = math.nan if home is None else home + height_m
             params = self._params(*([math.nan] * 6), amsl)
         else:
@@ -814,18 +849,36 @@ class LinkEngine:
             raise StepFailed(f"vehicle not ready: {reason}")
         target = max(0.5, height_m) if math.isfinite(height_m) else 0.5
         reached = target - max(_TAKEOFF_MARGIN_M, _TAKEOFF_MARGIN_RATIO * target)
+        # What the firmware says ends the take-off: PX4 leaves AUTO.TAKEOFF for
+        # AUTO.LOITER by itself, in the air and no longer climbing; then a
+        # looser height check is enough (see _TAKEOFF_DRIFT_M).
+        drifted = max(target - _TAKEOFF_DRIFT_M, 0.5 * target)
+        seen_takeoff_mode = False
 
         def climbed() -> bool:
             # At height and no longer climbing: the autopilot's own take-off
             # is over (PX4 also leaves AUTO.TAKEOFF), so nothing cuts it short.
+            nonlocal seen_takeoff_mode
             h = t.height_m(self._now())
             if not t.armed:
                 raise StepFailed("disarmed during takeoff")
+            if self._px4 and t.mode == PX4_AUTO_TAKEOFF.name:
+                seen_takeoff_mode = True
+                return False
             v = t.velocity_ned_m_s
             settled = v is None or abs(v[2]) < _TAKEOFF_SETTLED_M_S
-            if self._px4 and t.mode == PX4_AUTO_TAKEOFF.name:
-                settled = False
-            return h is not None and h >= reached and settled
+            in_air = (
+                t.landed_state == MAV_LANDED_STATE_IN_AIR
+                if t.landed_state is not None
+                else t.airborne(self._now())
+            )
+            if h is None or not (settled and in_air):
+                return False
+            if not self._px4:
+                return h >= reached
+            if t.mode != PX4_AUTO_LOITER.name:
+                return False
+            return h >= (drifted if seen_takeoff_mode else reached)
 
         timeout = self.settings.takeoff_timeout_s
         what = f"climbing to {target:.1f} m"
@@ -836,7 +889,7 @@ class LinkEngine:
                 # PR 20695): arm in Hold (AUTO.LOITER) instead.
                 await self._loiter_mode()
             await self._arm()
-            await self._takeoff_command(target)
+            await self._takeoff_command(target, armed_s=self._now())
             await self._until(climbed, timeout, what)
             await self._set_mode(self._guided)
         else:

@@ -25,13 +25,19 @@ from wristlinkd.adapters.vehicle.autopilots import mode_name
 from wristlinkd.adapters.vehicle.base import Autopilot
 from wristlinkd.core.telemetry import VehicleTelemetry
 
-__all__ = ["PositionTargetEcho", "TelemetryTracker"]
+__all__ = [
+    "MAV_LANDED_STATE_IN_AIR",
+    "MAV_LANDED_STATE_ON_GROUND",
+    "PositionTargetEcho",
+    "TelemetryTracker",
+]
 
 EKF_POS_HORIZ_ABS = 16
 EKF_CONST_POS_MODE = 128
 MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_LANDED_STATE_ON_GROUND = 1
+MAV_LANDED_STATE_IN_AIR = 2
 #: GLOBAL_POSITION_INT older than this no longer gives the height.
 _GLOBAL_FRESH_S = 3.0
 #: Without EXTENDED_SYS_STATE, armed and above this height counts as airborne.
@@ -64,7 +70,11 @@ class TelemetryTracker:
         self.local_ned_m: tuple[float, float, float] | None = None
         self.velocity_ned_m_s: tuple[float, float, float] | None = None
         self.relative_alt_m: float | None = None
-        self._global_time_s = -math.inf
+        #: Home AMSL as the latest GLOBAL_POSITION_INT implies (alt minus
+        #: relative_alt), and when it arrived: PX4 moves its home while it
+        #: sits disarmed and sets it again where it arms.
+        self.global_home_amsl_m: float | None = None
+        self.global_time_s = -math.inf
         self.home_amsl_m: float | None = None
         self._home_from_home_position = False
         self.home_local_ned_m: tuple[float, float, float] | None = None
@@ -108,9 +118,10 @@ class TelemetryTracker:
                 self.velocity_ned_m_s = (float(msg.vx), float(msg.vy), float(msg.vz))
         elif kind == "GLOBAL_POSITION_INT":
             self.relative_alt_m = msg.relative_alt / 1000.0
-            self._global_time_s = now
+            self.global_time_s = now
+            self.global_home_amsl_m = (msg.alt - msg.relative_alt) / 1000.0
             if not self._home_from_home_position:
-                self.home_amsl_m = (msg.alt - msg.relative_alt) / 1000.0
+                self.home_amsl_m = self.global_home_amsl_m
         elif kind == "HOME_POSITION":
             self.home_amsl_m = msg.altitude / 1000.0
             self._home_from_home_position = True
@@ -138,7 +149,7 @@ class TelemetryTracker:
 
     def height_m(self, now: float) -> float | None:
         """Return the height above home, positive up."""
-        if self.relative_alt_m is not None and now - self._global_time_s <= (
+        if self.relative_alt_m is not None and now - self.global_time_s <= (
             _GLOBAL_FRESH_S
         ):
             return self.relative_alt_m
