@@ -443,6 +443,8 @@ class Peer:
                 self.ready = bool(req["ready"])
             if "heartbeats" in req:
                 self.heartbeats = bool(req["heartbeats"])
+            if "heartbeat_hz" in req:  # heartbeats only: telemetry goes on
+                self.defaults[0] = float(req["heartbeat_hz"])
             if "deny" in req:
                 self.deny = {int(k): int(v) for k, v in req["deny"].items()}
             if "drop" in req:

@@ -15,6 +15,7 @@ import pytest
 
 from tests.adapters.vehicle.harness import (
     FLAVOURS,
+    PEER_HEARTBEAT_HZ,
     Flavour,
     Rig,
     eventually,
@@ -149,6 +150,27 @@ async def test_silent_stop_guard_then_link_loss_and_reconnect(
         await rig.events.until(lambda: rig.link.telemetry.ready)
 
 
+async def test_telemetry_keeps_the_link_while_heartbeats_lag(flavour: Flavour) -> None:
+    """Heartbeats far apart while telemetry streams (a lossy radio, a loaded PX4):
+    no link loss; then nothing at all: lost, and only a heartbeat restores it."""
+    async with open_rig(flavour) as rig:
+        timeout = rig.settings.heartbeat_timeout_s
+        mark = rig.events.mark()
+        await rig.peer.request(op="set", heartbeat_hz=1.0 / (3 * timeout))
+        await rig.idle(4 * timeout)
+        assert rig.events.of(VehicleLinkLost, after=mark) == []
+        assert rig.link.telemetry.link_ok
+        silent = time.monotonic()
+        await rig.peer.request(op="set", heartbeats=False)
+        lost = await rig.events.wait_for(VehicleLinkLost, after=mark)
+        assert timeout - 0.2 < rig.events.time_of(lost) - silent < timeout + 1.0
+        await rig.peer.request(
+            op="set", heartbeats=True, heartbeat_hz=float(PEER_HEARTBEAT_HZ)
+        )
+        await rig.events.wait_for(VehicleLinkRestored, after=mark)
+        assert rig.link.telemetry.link_ok
+
+
 def setpoints(frames: list[Frame]) -> list[tuple[float, float, float, float]]:
     """Return (vx, vy, vz, yaw_rate) of every SET_POSITION_TARGET_LOCAL_NED."""
     out = []
@@ -256,15 +278,19 @@ async def test_a_non_finite_setpoint_goes_out_as_all_zeros(
 
 
 @pytest.mark.parametrize(
-    ("flavour", "other_mode"),
-    [(MAVLINK_ARDUPILOT, 5), (Flavour("mavlink", "px4"), 196608)],
-    ids=["ardupilot-loiter", "px4-posctl"],
+    ("flavour", "other_mode", "then_mode"),
+    [
+        (MAVLINK_ARDUPILOT, 5, 9),
+        (Flavour("mavlink", "px4"), 196608, 100925440),
+    ],
+    ids=["ardupilot-loiter-land", "px4-posctl-land"],
 )
 async def test_a_mode_change_by_someone_else_is_reported(
-    flavour: Flavour, other_mode: int
+    flavour: Flavour, other_mode: int, then_mode: int
 ) -> None:
     """RC or a ground station switches the vehicle out of GUIDED / OFFBOARD while
-    we stream: the link says the setpoints are no longer followed."""
+    we stream: the link says the setpoints are no longer followed; every later
+    change while out of our hands too (PX4's failsafes hold, then land)."""
     async with open_rig(flavour) as rig:
         await take_off(rig, 3.0)
         rig.streamer.setpoint = SetpointFlu(forward_m_s=1.0)
@@ -274,4 +300,11 @@ async def test_a_mode_change_by_someone_else_is_reported(
         rejected = await rig.events.wait_for(CommandRejected, after=mark)
         assert rejected.command == "setpoint"
         assert "left" in rejected.reason
-        assert rig.link.telemetry.mode in rejected.reason
+        taken = rig.link.telemetry.mode
+        assert taken in rejected.reason
+        mark = rig.events.mark()
+        await rig.peer.request(op="set", mode=then_mode)
+        again = await rig.events.wait_for(CommandRejected, after=mark)
+        assert again.command == "setpoint"
+        landing = rig.link.telemetry.mode
+        assert f"switched from {taken} to {landing}" in again.reason

@@ -121,7 +121,8 @@ class VehicleLinkSettings:
         endpoint: where the vehicle is.
         setpoint_rate_hz: the daemon's minimum stream rate (for the
             stream-continuity check before mode switches).
-        heartbeat_timeout_s: no heartbeat this long -> ``VehicleLinkLost``.
+        heartbeat_timeout_s: nothing (no heartbeat, no telemetry) from the
+            vehicle this long -> ``VehicleLinkLost``.
         command_timeout_s: wait this long for each COMMAND_ACK...
         command_attempts: ...and send a command at most this many times.
         telemetry_rate_hz: ``TelemetryUpdated`` at most this often (state

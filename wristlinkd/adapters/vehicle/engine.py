@@ -26,8 +26,10 @@ What the autopilots need (FIRMWARE-NOTES.md, issue 5), enforced here:
   failsafe) is reported the same way: the setpoints are no longer followed;
 * a setpoint with a NaN or infinity goes out as all zeros (never its finite
   rest);
-* heartbeat loss within ``heartbeat_timeout_s``; telemetry is asked for
-  again (SET_MESSAGE_INTERVAL) every time the link comes up.
+* link loss when nothing at all comes from the vehicle for
+  ``heartbeat_timeout_s`` (any frame is a sign of life; only a heartbeat
+  restores the link); telemetry is asked for again (SET_MESSAGE_INTERVAL)
+  every time the link comes up.
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ from wristlinkd.adapters.vehicle.autopilots import (
     PX4_AUTO_TAKEOFF,
     FlightMode,
     guided_mode,
+    mode_name,
 )
 from wristlinkd.adapters.vehicle.base import (
     MIN_STREAM_BEFORE_MODE_S,
@@ -207,6 +210,7 @@ class LinkEngine:
         self._link_ok = False
         self._first_heartbeat: asyncio.Event | None = None
         self._hb_timer: asyncio.TimerHandle | None = None
+        self._heard_at = -math.inf  # the vehicle's last frame (loop time)
         self._heartbeats = 0
         self._problem = ""
         self._tasks: set[asyncio.Task[None]] = set()
@@ -221,6 +225,8 @@ class LinkEngine:
         self._flipping = False
         self._statustexts: deque[tuple[float, str]] = deque(maxlen=16)
         self._guard_since: float | None = None
+        #: Someone else took the vehicle out of GUIDED / OFFBOARD (reported).
+        self._taken = False
         self._counters = LinkCounters()
         self._vehicle_signs = False
         self._bad_signatures = 0
@@ -455,6 +461,7 @@ class LinkEngine:
             self._on_heartbeat(msg, src, now)
         if src != self._target:
             return
+        self._heard_at = asyncio.get_running_loop().time()
         if msg.get_header().incompat_flags & MAVLINK_IFLAG_SIGNED:
             self._note_vehicle_signs()
         if kind == "COMMAND_ACK":
@@ -509,12 +516,12 @@ class LinkEngine:
         elif src != self._target:
             return
         self._heartbeats += 1
-        if self._hb_timer is not None:
-            self._hb_timer.cancel()
         loop = asyncio.get_running_loop()
-        self._hb_timer = loop.call_later(
-            self.settings.heartbeat_timeout_s, self._on_heartbeat_timeout
-        )
+        self._heard_at = loop.time()
+        if self._hb_timer is None:
+            self._hb_timer = loop.call_later(
+                self.settings.heartbeat_timeout_s, self._on_heartbeat_timeout
+            )
         if self._link_ok:
             return
         first = not self._heard
@@ -534,14 +541,29 @@ class LinkEngine:
         self._telemetry_changed(True)
 
     def _on_heartbeat_timeout(self) -> None:
+        """The link is lost when nothing at all came for ``heartbeat_timeout_s``.
+
+        Any frame from the vehicle counts as a sign of life, not only its 1 Hz
+        heartbeat: on real PX4 SITL under load the heartbeat came 1.3-2.2 s
+        apart while ATTITUDE streamed at 20 Hz, and on a lossy radio one lost
+        heartbeat makes a 2 s gap; either was a spurious "link lost" that
+        threw the pilot out of Teleoperated. Only a heartbeat restores it.
+        """
         self._hb_timer = None
         if not self._link_ok:
             return
+        timeout = self.settings.heartbeat_timeout_s
+        loop = asyncio.get_running_loop()
+        quiet = loop.time() - self._heard_at
+        if quiet < timeout:  # heard from since: wait for the rest
+            self._hb_timer = loop.call_later(
+                timeout - quiet, self._on_heartbeat_timeout
+            )
+            return
         self._link_ok = False
         self._tracker.forget_readiness()
-        timeout = self.settings.heartbeat_timeout_s
-        log.warning("vehicle link lost: no heartbeat for %.1f s", timeout)
-        self._put(VehicleLinkLost(f"no heartbeat for {timeout:.1f} s"))
+        log.warning("vehicle link lost: nothing heard for %.1f s", timeout)
+        self._put(VehicleLinkLost(f"nothing heard for {timeout:.1f} s"))
         self._telemetry_changed(True)
         self._check_waiters()
         self._link_lost()
@@ -638,22 +660,38 @@ class LinkEngine:
 
         An RC mode switch, a ground station or the autopilot's own failsafe
         (battery, EKF, geofence) took the vehicle: our setpoints are ignored
-        from now on, which is what the machine must know.
+        from now on, which is what the machine must know. Each further change
+        while it is out of our hands is reported too: PX4's failsafes hold
+        (AUTO.LOITER) for COM_FAIL_ACT_T before they land, and the pilot must
+        feel the landing begin, not only the hold.
         """
         t = self._tracker
+        if t.custom_mode == self._guided.custom_mode or not t.armed:
+            self._taken = False  # back under guided control, or on the ground
+            return
         task = self._command_task
         if (
-            before != self._guided.custom_mode
-            or not (self._link_ok and t.armed)
+            not self._link_ok
             or (task is not None and not task.done())
             or self._flipping
             or now - self._stream_last_s > _STREAM_GAP_S
         ):
             return
-        reason = (
-            f"the vehicle left {self._guided.name} for {t.mode} (an RC switch, a "
-            "ground station or its own failsafe): it no longer follows the setpoints"
-        )
+        who = "an RC switch, a ground station or its own failsafe"
+        if before == self._guided.custom_mode:
+            reason = (
+                f"the vehicle left {self._guided.name} for {t.mode} ({who}): "
+                "it no longer follows the setpoints"
+            )
+        elif self._taken and before is not None:
+            was = mode_name(self.settings.autopilot, before)
+            reason = (
+                f"the vehicle switched from {was} to {t.mode} ({who}): it still "
+                "does not follow the setpoints"
+            )
+        else:
+            return
+        self._taken = True
         log.warning("%s", reason)
         self._put(CommandRejected("setpoint", reason))
 
