@@ -399,6 +399,11 @@ class Observer(asyncio.DatagramProtocol):
             f"landed={self.landed_state}; last texts: {texts}"
         )
 
+    def send(self, data: bytes) -> None:
+        """Send MAVLink bytes to the firmware on this port (as a ground station)."""
+        if self._peer is not None and self._transport is not None:
+            self._transport.sendto(data, self._peer)
+
     # -- asyncio ---------------------------------------------------------------
 
     async def open(self, target: tuple[str, int] | None) -> None:
