@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from wristlinkd.core.control import (
+    ENVELOPE_MARGIN_M,
     HARD_MAX_SPEED_M_S,
     ControlLaw,
     ControlSettings,
@@ -152,12 +153,27 @@ CS = ControlSettings(climb_speed_m_s=0.6, descent_speed_m_s=0.4, k_height=1.0)
 def test_fly_up_and_down_worked_numbers() -> None:
     """Constant climb / descent, slowing to zero at hM / hm."""
     assert vertical_speed_m_s(Motion.CLIMB, 2.0, ENV, CS) == pytest.approx(0.6)
-    assert vertical_speed_m_s(Motion.CLIMB, 4.7, ENV, CS) == pytest.approx(0.3)
+    # Fly up slows to a stop ENVELOPE_MARGIN_M (0.4 m) below hM...
+    assert vertical_speed_m_s(Motion.CLIMB, 4.3, ENV, CS) == pytest.approx(0.3)
+    assert vertical_speed_m_s(Motion.CLIMB, 4.6, ENV, CS) == 0.0
+    assert vertical_speed_m_s(Motion.CLIMB, 4.8, ENV, CS) == 0.0
     assert vertical_speed_m_s(Motion.CLIMB, 5.0, ENV, CS) == 0.0
+    # ...and above hM heads back in.
     assert vertical_speed_m_s(Motion.CLIMB, 5.5, ENV, CS) == pytest.approx(-0.4)
     assert vertical_speed_m_s(Motion.DESCEND, 3.0, ENV, CS) == pytest.approx(-0.4)
-    assert vertical_speed_m_s(Motion.DESCEND, 1.2, ENV, CS) == pytest.approx(-0.2)
+    assert vertical_speed_m_s(Motion.DESCEND, 1.7, ENV, CS) == pytest.approx(-0.3)
+    assert vertical_speed_m_s(Motion.DESCEND, 1.2, ENV, CS) == 0.0
     assert vertical_speed_m_s(Motion.DESCEND, 0.5, ENV, CS) == pytest.approx(0.5)
+
+
+def test_the_margin_is_at_most_a_quarter_of_a_narrow_envelope() -> None:
+    """In a 0.8 m envelope Fly up stops 0.2 m below hM, not 0.4 m."""
+    narrow = EnvelopeSettings(min_height_m=1.0, max_height_m=1.8)
+    assert ENVELOPE_MARGIN_M == 0.4
+    assert vertical_speed_m_s(Motion.CLIMB, 1.5, narrow, CS) == pytest.approx(0.1)
+    assert vertical_speed_m_s(Motion.CLIMB, 1.6, narrow, CS) == 0.0
+    assert vertical_speed_m_s(Motion.DESCEND, 1.3, narrow, CS) == pytest.approx(-0.1)
+    assert vertical_speed_m_s(Motion.DESCEND, 1.2, narrow, CS) == 0.0
 
 
 def test_envelope_in_teleoperation() -> None:

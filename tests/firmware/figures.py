@@ -7,12 +7,13 @@ simulator, from the link's own telemetry; ``None`` where it does not apply
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
 from tests.firmware.flight import Recording, TelemetrySample
 
-__all__ = ["FIGURES", "Figure", "figures"]
+__all__ = ["FIGURES", "Figure", "figures", "travelled"]
 
 #: Slower than this for STOPPED_FOR_S counts as stopped (PX4 SIH's hover
 #: wanders at up to 0.3 m/s).
@@ -41,7 +42,9 @@ class Figure:
 
 
 FIGURES = (
-    Figure("heartbeat_s", "first heartbeat after start", "s", 1.0, 1),
+    Figure(
+        "heartbeat_s", "first heartbeat after start (machine-dependent)", "s", 2.5, 1
+    ),
     Figure("ready_s", "ready (armable) after the first heartbeat", "s", 4.0, 1),
     Figure("ground_drift_m", "height drift on the ground, ready to arming", "m", 0.6),
     Figure("home_drift_m", "home altitude drift before arming (observer)", "m", None),
@@ -62,8 +65,13 @@ FIGURES = (
     Figure("stream_mode_change_s", "... leaves GUIDED / OFFBOARD after", "s", 0.8, 1),
     Figure("stream_height_loss_m", "... height lost until the hold", "m", 0.6),
     Figure("hold_s", "hold: back in GUIDED / OFFBOARD after", "s", 1.5, 1),
-    Figure("flip_height_loss_m", "flip: height lost", "m", 1.0),
-    Figure("land_s", "land from the hover: command to disarmed", "s", 5.0, 1),
+    Figure(
+        "envelope_peak_m", "Fly up at 1.2 m/s to hM, hold: peak minus hM", "m", None
+    ),
+    Figure("envelope_settle_m", "... height minus hM 5 s after", "m", None),
+    Figure("flip_height_loss_m", "flip from GUIDED at 7.5 m: height lost", "m", 1.2),
+    Figure("land_descent_m_s", "land: mean descent rate to touchdown", "m/s", 0.15),
+    Figure("land_disarm_s", "... touchdown to disarmed", "s", 1.5, 1),
     Figure("land_offset_m", "land: touchdown from where LAND was sent", "m", 1.0),
 )
 
@@ -72,14 +80,31 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
+def travelled(samples: list[TelemetrySample], yaw_rad: float) -> tuple[float, float]:
+    """Return (forward, left) flown over ``samples``, from their velocities.
+
+    Integrated velocity, not the position difference: PX4 SIH's position
+    estimate wanders by half a metre a second in a hover (GPS noise), its
+    velocity does not.
+    """
+    forward = left = 0.0
+    for a, b in itertools.pairwise(samples):
+        dt = b.t_s - a.t_s
+        vn, ve = a.v_north_m_s, a.v_east_m_s
+        forward += (vn * math.cos(yaw_rad) + ve * math.sin(yaw_rad)) * dt
+        left += (vn * math.sin(yaw_rad) - ve * math.cos(yaw_rad)) * dt
+    return forward, left
+
+
 def _body(rec: Recording, start: str, end: str) -> tuple[float, float]:
-    """Return (forward, left) displacement from mark ``start`` to ``end``."""
-    a, b = rec.at(rec.marks[start]), rec.at(rec.marks[end])
-    dn, de = b.north_m - a.north_m, b.east_m - a.east_m
-    yaw = a.yaw_rad
-    forward = dn * math.cos(yaw) + de * math.sin(yaw)
-    right = -dn * math.sin(yaw) + de * math.cos(yaw)
-    return forward, -right
+    """Return (forward, left) flown from mark ``start`` to ``end``."""
+    yaw = rec.at(rec.marks[start]).yaw_rad
+    return travelled(rec.between(start, end), yaw)
+
+
+def _flown_m(samples: list[TelemetrySample]) -> float:
+    forward, left = travelled(samples, 0.0)
+    return math.hypot(forward, left)
 
 
 def _stopped_after(samples: list[TelemetrySample], t0: float) -> float | None:
@@ -120,7 +145,7 @@ def figures(rec: Recording) -> dict[str, float | None]:
     out["forward_speed_m_s"] = rec.at(m["forward-end"]).speed_m_s
     settle = rec.between("forward-end", "left")
     out["forward_stop_s"] = _stopped_after(settle, m["forward-end"])
-    out["forward_stop_m"] = _distance(rec.at(m["forward-end"]), settle[-1])
+    out["forward_stop_m"] = _flown_m(settle)
     _, left = _body(rec, "left", "left-end")
     out["left_m"] = left
     turned = _wrap(rec.at(m["yaw-end"]).yaw_rad - rec.at(m["yaw"]).yaw_rad)
@@ -139,7 +164,7 @@ def figures(rec: Recording) -> dict[str, float | None]:
     out["stream_stop_s"] = _stopped_after(off, t_end)
     stop_at = t_end + (out["stream_stop_s"] or 0.0)
     out["stream_stop_m"] = (
-        _distance(rec.at(t_end), rec.at(stop_at))
+        _flown_m([s for s in off if s.t_s <= stop_at])
         if out["stream_stop_s"] is not None
         else None
     )
@@ -151,13 +176,34 @@ def figures(rec: Recording) -> dict[str, float | None]:
     )
     out["hold_s"] = m["hold-done"] - m["hold"]
 
+    top = rec.envelope_top_m
+    out["envelope_peak_m"] = (
+        max(s.height_m for s in rec.between("envelope", "envelope-end")) - top
+    )
+    out["envelope_settle_m"] = rec.at(m["envelope-end"]).height_m - top
     flip = rec.between("flip", "land")
     out["flip_height_loss_m"] = (
         rec.at(m["flip"]).height_m - min(s.height_m for s in flip)
         if rec.target.autopilot.value == "ardupilot"
         else None
     )
-    out["land_s"] = m["land-done"] - m["land"]
+    landing = rec.between("land")
+    # Touchdown: low and no longer descending (PX4's height estimate on the
+    # ground may read up to 0.4 m).
+    down = next(
+        (s for s in landing if s.height_m < 0.5 and s.v_up_m_s > -0.15),
+        next((s for s in landing if not s.airborne), None),
+    )
+    disarmed = next((s for s in landing if not s.armed), None)
+    start = rec.at(m["land"])
+    out["land_descent_m_s"] = (
+        None
+        if down is None
+        else (start.height_m - down.height_m) / (down.t_s - start.t_s)
+    )
+    out["land_disarm_s"] = (
+        None if down is None or disarmed is None else disarmed.t_s - down.t_s
+    )
     # The last armed sample: once disarmed, PX4 moves its home with the
     # vehicle, and positions are relative to home.
     touchdown = [s for s in rec.between("land") if s.armed][-1]

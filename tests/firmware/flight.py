@@ -11,8 +11,9 @@ The sequence: connect; take-off refused before the vehicle is ready
 (ArduCopter's ~41 s EKF wait); ready; take off to 2.5 m; 2 m/s forward for
 3 s, zero; 2 m/s left for 3 s, zero; 0.3 rad/s counter-clockwise for 3 s,
 zero; 1 m/s up for 3 s, zero; 2 m/s forward for 2 s, then the stream ends;
-hold (stream again, back to GUIDED / OFFBOARD); climb to 7.5 m and flip left
-(PX4: refused); land where it is; disarmed.
+hold (stream again, back to GUIDED / OFFBOARD); the daemon's control law
+flies up to an envelope top 4 m above and holds there; climb to 7.5 m and
+flip left (PX4: refused); land where it is; disarmed.
 """
 
 from __future__ import annotations
@@ -20,7 +21,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import os
 import pickle
 import sys
 import time
@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-from tests.support.firmware import run_sitl
+from tests.support.firmware import realtime_env, realtime_preexec, run_sitl
 from tests.support.sim import start_sim
 from wristlinkd.adapters.vehicle.backends import create_link
 from wristlinkd.adapters.vehicle.base import (
@@ -39,6 +39,12 @@ from wristlinkd.adapters.vehicle.base import (
     VehicleLinkSettings,
 )
 from wristlinkd.adapters.vehicle.tlog import TlogWriter
+from wristlinkd.core.control import (
+    ControlLaw,
+    ControlSettings,
+    EnvelopeSettings,
+    Motion,
+)
 from wristlinkd.core.effects import Flip, Hold, Land, SetpointFlu, Takeoff
 from wristlinkd.core.endpoints import parse_endpoint
 from wristlinkd.core.events import (
@@ -75,6 +81,10 @@ BEFORE_END_S = 2.0
 #: PX4 fails over after 1.1 s).
 STREAM_OFF_S = {Autopilot.ARDUPILOT: 7.0, Autopilot.PX4: 4.0}
 FLIP_FROM_M = 7.5
+#: The envelope leg: hM this far above, Fly up at the demo's climb speed.
+ENVELOPE_RISE_M = 4.0
+CLIMB_SPEED_M_S = 1.2
+ENVELOPE_CLIMB_S = 12.0
 STREAM_HZ = 20.0
 
 
@@ -134,6 +144,8 @@ class Recording:
         ready_wall_s: when the link said ready (the other times, ``marks``
             and the samples', are on the vehicle's clock: see ``_Flight``).
         system_id: the vehicle's MAVLink system id (as its launcher sets it).
+        envelope_top_m: hM of the envelope leg (4 m above where it began).
+        envelope_commands: (height, commanded up speed) at every tick of it.
         max_tick_gap_s: the longest gap between two 50 ms stream ticks (a
             flight process starved of CPU shows here).
     """
@@ -152,6 +164,8 @@ class Recording:
     ready_wall_s: float = 0.0
     system_id: int = 1
     max_tick_gap_s: float = 0.0
+    envelope_top_m: float = 0.0
+    envelope_commands: list[tuple[float | None, float]] = field(default_factory=list)
 
     def of(self, kind: type[E]) -> list[E]:
         """Return the events of one type, in order."""
@@ -322,6 +336,28 @@ async def _sequence(f: _Flight, target: Target, ready_timeout_s: float) -> None:
     f.mark("hold-done")
     await f.sleep(SETTLE_S)
 
+    # The daemon's own law climbs (Fly up, the demo's 1.2 m/s) to hM 4 m
+    # above, then holds (teleoperation, neutral pose): the envelope's test.
+    f.mark("envelope")
+    here = link.telemetry.height_m or 0.0
+    rec.envelope_top_m = here + ENVELOPE_RISE_M
+    law = ControlLaw(
+        ControlSettings(climb_speed_m_s=CLIMB_SPEED_M_S),
+        EnvelopeSettings(min_height_m=1.0, max_height_m=rec.envelope_top_m),
+    )
+    for motion, seconds in ((Motion.CLIMB, ENVELOPE_CLIMB_S), (Motion.POSE, 5.0)):
+        end = f.clock() + seconds
+        last = f.clock()
+        while f.clock() < end:
+            now = f.clock()
+            height = link.telemetry.height_m
+            f.setpoint = law.command(motion, None, height, None, max(0.0, now - last))
+            rec.envelope_commands.append((height, f.setpoint.up_m_s))
+            last = now
+            await f.sleep(1.0 / STREAM_HZ)
+    f.setpoint = SetpointFlu()
+    f.mark("envelope-end")
+
     f.mark("flip-climb")
     f.setpoint = SetpointFlu(up_m_s=1.5)
     await f.until(
@@ -454,7 +490,8 @@ async def fly_in_process(target: Target, workdir: Path, delay_s: float) -> Recor
         str(out),
         cwd=str(_ROOT),
         stdin=asyncio.subprocess.DEVNULL,
-        env=_child_env(),
+        env=realtime_env(),
+        preexec_fn=realtime_preexec,
     )
     try:
         code = await process.wait()
@@ -463,19 +500,6 @@ async def fly_in_process(target: Target, workdir: Path, delay_s: float) -> Recor
             process.kill()
             await process.wait()
     return _load(out, target, code)
-
-
-def _child_env() -> dict[str, str]:
-    """Return the flight process's environment: no asyncio debug mode.
-
-    Debug mode (CI's PYTHONASYNCIODEBUG=1) costs every callback a traceback
-    and a timing check; a real-time flight on a busy machine then missed its
-    20 Hz ticks by seconds. The link's code runs in debug mode in
-    tests/adapters.
-    """
-    env = dict(os.environ)
-    env.pop("PYTHONASYNCIODEBUG", None)
-    return env
 
 
 def _prepare(workdir: Path) -> Path:

@@ -9,12 +9,10 @@ hover wanders by half a metre) and a shared machine.
 
 from __future__ import annotations
 
-import math
-
 import pytest
 
 from tests.firmware.conftest import FIRMWARE_TARGETS, flown
-from tests.firmware.figures import figures
+from tests.firmware.figures import figures, travelled
 from tests.firmware.flight import TAKEOFF_M, Recording, Target
 from wristlinkd.adapters.vehicle.base import Autopilot
 from wristlinkd.core.events import (
@@ -98,21 +96,18 @@ def test_takeoff_is_confirmed_by_the_firmware(rec: Recording) -> None:
 
 
 def _body(rec: Recording, leg: str) -> tuple[float, float]:
-    a, b = rec.at(rec.marks[leg]), rec.at(rec.marks[f"{leg}-end"])
-    dn, de = b.north_m - a.north_m, b.east_m - a.east_m
-    forward = dn * math.cos(a.yaw_rad) + de * math.sin(a.yaw_rad)
-    left = dn * math.sin(a.yaw_rad) - de * math.cos(a.yaw_rad)
-    return forward, left
+    start = rec.at(rec.marks[leg]).yaw_rad
+    return travelled(rec.between(leg, f"{leg}-end"), start)
 
 
 def test_body_frame_velocity(rec: Recording) -> None:
     """2 m/s forward / left for 3 s moves 2.5-5 m along the vehicle's own axes.
 
-    ArduCopter tracks the heading closely; PX4 SIH's track was up to 0.5 rad
-    off it (a frame error would be 1.6 rad).
+    From the vehicle's velocity (PX4 SIH's position estimate wanders). A
+    frame error would put the motion 1.6 rad off the axis.
     """
     flown(rec)
-    off = 0.6 if _px4(rec) else 0.25
+    off = 0.35
     forward, side = _body(rec, "forward")
     assert 2.5 < forward < 5.5
     assert abs(side) < off * forward
@@ -198,7 +193,30 @@ def test_land_where_it_is_and_disarm(rec: Recording) -> None:
     assert len(rec.of(LandingCompleted)) == 1
     last = rec.samples[-1]
     assert not last.armed
-    assert last.height_m < 0.3
+    assert not last.airborne
+    assert last.height_m < 0.5  # PX4's estimate on the ground wanders too
     offset = figures(rec)["land_offset_m"]
     assert offset is not None
     assert offset < 1.5
+
+
+def test_the_envelope_holds_on_the_firmware(rec: Recording) -> None:
+    """Fly up (1.2 m/s) never climbs at hM and stops below it; what is measured.
+
+    The daemon's law aims ENVELOPE_MARGIN_M (0.4 m) below hM: a stop aimed at
+    hM peaked 0.1-0.3 m above it here. On the height the autopilot reports,
+    ArduCopter then stays below hM; PX4 SIH's height estimate wanders by up to
+    half a metre while the vehicle holds its altitude (the law pushes back
+    down once it reads above hM), so PX4 is held to hM + 0.5 m.
+    """
+    flown(rec)
+    top = rec.envelope_top_m
+    assert rec.envelope_commands
+    assert all(
+        up <= 0.0 for h, up in rec.envelope_commands if h is not None and h >= top
+    )
+    f = figures(rec)
+    assert f["envelope_peak_m"] is not None
+    assert f["envelope_peak_m"] <= (0.5 if _px4(rec) else 0.0)
+    assert f["envelope_settle_m"] is not None
+    assert -1.0 < f["envelope_settle_m"] <= (0.5 if _px4(rec) else 0.0)

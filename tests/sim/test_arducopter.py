@@ -371,7 +371,12 @@ def test_rc_override_only_from_the_gcs_and_it_expires() -> None:
 
 
 def test_land_descends_slowly_and_disarms_after_touchdown() -> None:
-    """LAND: ~0.5 m/s below LAND_ALT_LOW; disarms by itself 11-12 s after touchdown."""
+    """LAND: ~0.5 m/s below LAND_ALT_LOW; disarms by itself 2.6 s after touchdown.
+
+    FIRMWARE-NOTES.md said 11-12 s; ArduCopter 4.7 SITL measured by
+    tests/firmware lands, reports landed 2.1 s after touchdown and disarms
+    0.5 s later (the firmware wins).
+    """
     rig = hovering()
     assert rig.command(M.MAV_CMD_NAV_LAND) == ACCEPTED
     assert rig.copter.mode == CopterMode.LAND
@@ -381,7 +386,7 @@ def test_land_descends_slowly_and_disarms_after_touchdown() -> None:
     rig.run_until(lambda: rig.state.on_ground)
     assert rig.ap.armed
     after = rig.run_until(lambda: not rig.ap.armed)
-    assert 11.0 <= after <= 12.0
+    assert 2.4 <= after <= 3.0
 
 
 def test_disarms_ten_s_after_arming_without_takeoff() -> None:

@@ -151,7 +151,8 @@ def test_arducopter_flight_matches_the_firmware_notes() -> None:
             assert 3.4 <= h_start - low <= 4.4, f"flip lost {h_start - low:.2f} m"
             assert c.custom_mode == ALT_HOLD
 
-            # Land: slow descent, touchdown, disarm by itself 11-12 s later.
+            # Land: slow descent, touchdown, disarm by itself 2.6 s later
+            # (measured on ArduCopter 4.7 SITL, tests/firmware).
             assert c.command(M.MAV_CMD_DO_SET_MODE, 1, GUIDED) == 0
             c.rc_override(0, 0, 0, 0)
             for msg_id, hz in ((85, -1), (30, 4), (32, 10)):
@@ -166,7 +167,7 @@ def test_arducopter_flight_matches_the_firmware_notes() -> None:
             t_touchdown = c.t_s
             assert c.armed
             c.pump(lambda: not c.armed, 30)
-            assert 10.8 <= c.t_s - t_touchdown <= 12.3
+            assert 2.0 <= c.t_s - t_touchdown <= 3.4
         finally:
             c.close()
         state = sim.status()
@@ -179,8 +180,15 @@ def test_px4_flight_matches_the_firmware_notes() -> None:
     """Offboard rules, 2 m/s forward, yaw, COM_OF_LOSS_T failsafe, take-off, land."""
     port = free_udp_port()
     mavlink = f"udpout://127.0.0.1:{port}"  # as PX4 SITL: it sends to a listener
+    # NAV_MC_ALT_RAD small: the notes' take-off reached 2.5 m (by default PX4
+    # ends it 0.8 m short, as tests/sim/test_px4.py checks).
     with start_sim(
-        "px4", mavlink=mavlink, speedup=2, ready_delay_s=6.0, boot_delay_s=1.35
+        "px4",
+        mavlink=mavlink,
+        speedup=2,
+        ready_delay_s=6.0,
+        boot_delay_s=1.35,
+        params={"NAV_MC_ALT_RAD": 0.05},
     ) as sim:
         assert sim.client_url == f"udpin://127.0.0.1:{port}"
         c = Client(sim.pymavlink_url)

@@ -181,16 +181,31 @@ def test_local_frame_velocity_is_ned_and_partial_masks_stop() -> None:
 
 
 def test_nav_takeoff_climbs_to_mis_takeoff_alt_then_loiters() -> None:
-    """NAV_TAKEOFF with NaN params: AUTO.TAKEOFF to 2.5 m, then AUTO.LOITER."""
+    """NAV_TAKEOFF (NaN): AUTO.TAKEOFF, then AUTO.LOITER within NAV_MC_ALT_RAD.
+
+    PX4 v1.14 SITL (tests/firmware) ends the take-off 0.8 m short of the
+    altitude and holds where it stops: about 2.0 m for 2.5 m.
+    """
     rig = px4()
     rig.run(1.5)
     assert rig.command(M.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7) == ACCEPTED
     assert rig.ap.custom_mode == TAKEOFF
     assert rig.arm() == ACCEPTED
     rig.run_until(lambda: rig.ap.custom_mode == LOITER, 20.0)
-    assert rig.state.height_m == pytest.approx(2.5, abs=0.15)
+    assert rig.state.height_m == pytest.approx(2.5 - 0.8, abs=0.1)
     rig.run(3.0)
-    assert rig.state.height_m == pytest.approx(2.5, abs=0.05)
+    assert 1.8 <= rig.state.height_m <= 2.3
+
+
+def test_nav_takeoff_with_a_tight_acceptance_reaches_the_altitude() -> None:
+    """With NAV_MC_ALT_RAD small, the take-off stops at the altitude itself."""
+    rig = px4(params={"NAV_MC_ALT_RAD": 0.05})  # type: ignore[arg-type]
+    rig.run(1.5)
+    rig.command(M.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7)
+    rig.arm()
+    rig.run_until(lambda: rig.ap.custom_mode == LOITER, 20.0)
+    rig.run(3.0)
+    assert rig.state.height_m == pytest.approx(2.5, abs=0.15)
 
 
 def test_nav_takeoff_altitude_is_amsl_with_a_minimum() -> None:
@@ -203,12 +218,13 @@ def test_nav_takeoff_altitude_is_amsl_with_a_minimum() -> None:
     rig.command(M.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, Px4.HOME[2] + 4.0)
     rig.arm()
     rig.run_until(lambda: rig.ap.custom_mode == LOITER, 20.0)
-    assert rig.state.height_m == pytest.approx(4.0, abs=0.15)
+    rig.run(3.0)
+    assert 3.3 <= rig.state.height_m <= 3.8  # 4 m less NAV_MC_ALT_RAD, braking
 
 
 def test_auto_land_lands_and_disarms_as_measured() -> None:
     """AUTO.LAND from 2.5 m: landed after ~4.25 s, disarmed at ~6.3 s."""
-    rig = px4()
+    rig = px4(params={"NAV_MC_ALT_RAD": 0.05})  # type: ignore[arg-type]
     rig.run(1.5)
     rig.command(M.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7)
     rig.arm()

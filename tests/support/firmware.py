@@ -76,6 +76,7 @@ from wristlinkd.adapters.vehicle.base import Autopilot
 __all__ = [
     "ARDUCOPTER_BASE_PORTS",
     "PX4_INSTANCES",
+    "REALTIME_NICE",
     "REQUIRE_ENV",
     "SITL_DIR_ENV",
     "FirmwareError",
@@ -83,6 +84,8 @@ __all__ = [
     "Sitl",
     "firmware_missing",
     "px4_command_links",
+    "realtime_env",
+    "realtime_preexec",
     "require_firmware",
     "run_sitl",
     "sitl_dir",
@@ -109,6 +112,35 @@ FIRMWARE_NICE = -10
 
 class FirmwareError(RuntimeError):
     """The firmware could not be started (the message says why and what next)."""
+
+
+#: The priority of a process that flies the firmware in real time (a flight,
+#: the demo, the daemon): above the machine's other work, below the firmware.
+REALTIME_NICE = -5
+
+
+def realtime_preexec() -> None:
+    """Raise the child's priority to REALTIME_NICE (``preexec_fn``; best effort).
+
+    On a shared machine with a dozen busy processes a flight process at the
+    default priority missed its 20 Hz ticks by seconds, and the firmware's
+    offboard-loss failsafe fired under a healthy daemon.
+    """
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, 0, REALTIME_NICE)
+
+
+def realtime_env() -> dict[str, str]:
+    """Return this environment for a process that flies firmware in real time.
+
+    Without asyncio's debug mode (CI sets PYTHONASYNCIODEBUG=1): it costs
+    every callback a traceback and a timing check, and on a busy machine a
+    real-time flight then missed its 20 Hz ticks by seconds. The same code
+    runs in debug mode in the rest of the suite.
+    """
+    env = dict(os.environ)
+    env.pop("PYTHONASYNCIODEBUG", None)
+    return env
 
 
 def sitl_dir() -> Path:

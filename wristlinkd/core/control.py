@@ -20,7 +20,9 @@ On top of the paper:
   worn a little rotated does not fly the vehicle off at once. Off, eq. 1 uses
   the absolute angles as the paper does.
 * the altitude envelope ``[hm, hM]``: vertical commands never push further out
-  of it (:func:`vertical_speed_m_s`).
+  of it (:func:`vertical_speed_m_s`), and Fly up / Fly down stop
+  :data:`ENVELOPE_MARGIN_M` inside it, so that the height the autopilot
+  reports stays inside it too (measured on ArduCopter and PX4 SITL).
 
 Yaw sign: the watch's yaw is counter-clockwise positive (ENU), MAVLink's
 vehicle yaw is clockwise positive (NED). The law works counter-clockwise
@@ -38,6 +40,7 @@ from wristlinkd.core.errors import UsageError
 from wristlinkd.core.signals import Euler
 
 __all__ = [
+    "ENVELOPE_MARGIN_M",
     "HARD_MAX_ACCEL_M_S2",
     "HARD_MAX_SPEED_M_S",
     "HARD_MAX_VERTICAL_SPEED_M_S",
@@ -60,6 +63,12 @@ HARD_MAX_VERTICAL_SPEED_M_S = 5.0
 HARD_MAX_YAW_RATE_RAD_S = math.pi
 HARD_MAX_ACCEL_M_S2 = 20.0
 HARD_MAX_YAW_ACCEL_RAD_S2 = 20.0
+#: Fly up aims this far below hM, Fly down this far above hm (at most a
+#: quarter of the envelope). A climb commanded to stop exactly at hM peaked
+#: 0.1-0.3 m above it on real firmware (ArduCopter 4.7, PX4 v1.14 SITL: the
+#: vehicle's response lag, and PX4's height estimate wandering by tenths of a
+#: metre in a velocity hold); tests/firmware checks the peak stays below hM.
+ENVELOPE_MARGIN_M = 0.4
 
 
 class Motion(Enum):
@@ -199,8 +208,11 @@ def vertical_speed_m_s(
     """Return the vertical speed (positive up) that a motion asks for.
 
     The envelope holds in every motion: the result is never positive at or
-    above hM (when bounded above) and never negative at or below hm. With the
-    height unknown, nothing vertical is commanded.
+    above hM (when bounded above) and never negative at or below hm. Fly up
+    slows to a stop at hM - margin, Fly down at hm + margin (margin =
+    :data:`ENVELOPE_MARGIN_M`, at most a quarter of the envelope); outside
+    the envelope every motion heads back in. With the height unknown,
+    nothing vertical is commanded.
     """
     if height_m is None or not math.isfinite(height_m):
         return 0.0
@@ -209,10 +221,19 @@ def vertical_speed_m_s(
     bottom = envelope.min_height_m
     up_limit = settings.climb_speed_m_s
     down_limit = settings.descent_speed_m_s
+    margin = min(ENVELOPE_MARGIN_M, 0.25 * (envelope.max_height_m - bottom))
     if motion is Motion.CLIMB:
-        speed = up_limit if top == math.inf else min(up_limit, k * (top - height_m))
+        if top == math.inf:
+            speed = up_limit
+        elif height_m > top:
+            speed = k * (top - height_m)
+        else:
+            speed = k * max(0.0, top - margin - height_m)
     elif motion is Motion.DESCEND:
-        speed = max(-down_limit, k * (bottom - height_m))
+        if height_m < bottom:
+            speed = k * (bottom - height_m)
+        else:
+            speed = -k * max(0.0, height_m - bottom - margin)
     elif motion is Motion.POSE:
         # Teleoperation commands no vertical motion, except back into the envelope.
         if height_m > top:

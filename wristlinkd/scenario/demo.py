@@ -81,20 +81,36 @@ model = "{model}"
 """)
 
 
+#: What the demo sets differently from config.toml, and why (printed first).
+CHANGES = (
+    f"hM {MAX_HEIGHT_M:g} m (config.toml: 10 m), so Fly up reaches the altitude "
+    "cue in seconds",
+    "Fly up 1.2 m/s and Fly down 1.0 m/s (config.toml: 0.6), a shorter story",
+    "flips on (config.toml: off) on ArduPilot, so the story shows one; PX4 refuses it",
+    "the correlation method with the scripted pilot's own templates (config.toml: "
+    "the spotter's starter model), trained first as a user would",
+)
+#: The timeline's columns (north and east: metres from home, as the plot).
+HEADER = (
+    "  time  step  gesture corr state          north   east  height haptic  "
+    "what happened"
+)
+
+
 def _line(console: Console, step: StepResult, sample: Sample | None) -> None:
     mark = "[green]ok [/green]" if step.ok else "[red]BAD[/red]"
     where = (
-        ""
+        " " * 30
         if sample is None
         else (
-            f"pos ({sample.north_m:+6.1f}, {sample.east_m:+6.1f}) m  "
-            f"h {sample.height_m:5.2f} m  haptic {sample.haptic_level:4.2f}"
+            f"{sample.north_m:+6.1f} {sample.east_m:+6.1f}  {sample.height_m:5.2f}"
+            f"   {sample.haptic_level:4.2f}"
         )
     )
     gesture = f"{step.gesture:>6}" if step.gesture else "      "
     score = f"{step.score:4.2f}" if step.score is not None else "    "
     console.print(
-        f"{step.t_s:6.1f}s {mark} {gesture} {score} {step.state:<13} {where}  "
+        f"{step.t_s:6.1f}s {mark}  {gesture} {score} {step.state:<13}  {where}  "
         f"{step.name}: {step.detail}",
         highlight=False,
     )
@@ -102,7 +118,9 @@ def _line(console: Console, step: StepResult, sample: Sample | None) -> None:
 
 async def run_demo(options: DemoOptions) -> int:
     """Fly the story; return 0 only if every step happened as scripted."""
-    console = Console(stderr=options.json)
+    # soft_wrap: a line is never broken, also when piped (rich wraps at 80
+    # columns when it cannot see a terminal).
+    console = Console(stderr=options.json, soft_wrap=True)
     out = options.out_dir
     out.mkdir(parents=True, exist_ok=True)
     handler = logging.FileHandler(out / "daemon.log", mode="w")
@@ -112,6 +130,11 @@ async def run_demo(options: DemoOptions) -> int:
     root = logging.getLogger()
     root.handlers[:] = [handler]
     root.setLevel(logging.INFO)
+    # The daemon's log is about the flight: websockets logs two INFO lines
+    # per HTTP request (the story polls /status ten times a second), as
+    # `wristlinkd run` also keeps it at WARNING.
+    for noisy in ("websockets", "asyncio"):
+        logging.getLogger(noisy).setLevel(logging.WARNING)
 
     started = time.monotonic()
     sim: SimulatorProcess | None = None
@@ -123,6 +146,9 @@ async def run_demo(options: DemoOptions) -> int:
     else:
         url = options.vehicle_url
         console.print(f"vehicle: {options.autopilot} at {url}")
+    console.print("the demo's settings, not config.toml's:")
+    for change in CHANGES:
+        console.print(f"  - {change}", highlight=False)
     flips = options.autopilot == "ardupilot"
     model = out / "pilot-model.json"
     with console.status("training the scripted pilot's own templates (generated)..."):
@@ -165,7 +191,7 @@ async def run_demo(options: DemoOptions) -> int:
             return await asyncio.to_thread(_get_json, status_url)
 
         motion = WatchMotion(np.random.default_rng(options.seed), Person())
-        console.print("\n  time    step  gesture corr state        vehicle")
+        console.print("\n" + HEADER, highlight=False)
         try:
             async with ScriptedPilot(
                 f"ws://127.0.0.1:{bound.websocket_port}/v1/watch", DEMO_TOKEN, motion
@@ -180,6 +206,7 @@ async def run_demo(options: DemoOptions) -> int:
                     flips=flips,
                     on_step=lambda s, x: _line(console, s, x),
                     ready_timeout_s=120.0 if sim is None else 30.0,
+                    envelope_allowance_m=0.15 * max(0.0, options.speedup - 1.0),
                 )
                 result = await story.run()
         except (OSError, PilotError) as e:

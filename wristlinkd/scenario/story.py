@@ -1,11 +1,11 @@
 """The paper's whole story, flown by a scripted pilot, every step checked.
 
 Up -> take off and hover; Circle -> teleoperation; tilt forward, tilt left,
-turn; Up -> fly up until the altitude cue rises near hM; Down -> back to
-teleoperation; a flip (ArduPilot; PX4 refuses it with a reason); Circle ->
-hover; Down -> land. Each step says what it expects of the vehicle and
-checks it against the daemon's own status (vehicle telemetry), so a step
-"passes" only if the vehicle really did it.
+turn; Up -> fly up until the altitude cue rises near hM (the height staying
+below hM); Down -> back to teleoperation; a flip (ArduPilot; PX4 refuses it
+with a reason); Circle -> hover; Down -> land. Each step says what it
+expects of the vehicle and checks it against the daemon's own status
+(vehicle telemetry), so a step "passes" only if the vehicle really did it.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from wristlinkd.core.control import ENVELOPE_MARGIN_M
 from wristlinkd.core.protocol import Haptic
 from wristlinkd.scenario.pilot import PilotError, ScriptedPilot
 
@@ -60,6 +61,7 @@ class StoryResult:
     steps: list[StepResult] = field(default_factory=list)
     track: list[Sample] = field(default_factory=list)
     gestures: list[tuple[float, str]] = field(default_factory=list)
+    #: The watch's haptic messages, on the story's clock (as ``track``).
     haptics: list[tuple[float, Haptic]] = field(default_factory=list)
     min_height_m: float = 0.0
     max_height_m: float = 0.0
@@ -90,6 +92,7 @@ class Story:
         flips: bool,
         on_step: Callable[[StepResult, Sample | None], None] | None = None,
         ready_timeout_s: float = 90.0,
+        envelope_allowance_m: float = 0.0,
     ) -> None:
         self.pilot = pilot
         self.status = status
@@ -100,6 +103,9 @@ class Story:
         self.flips = flips
         self.on_step = on_step
         self.ready_timeout_s = ready_timeout_s
+        #: How far above hM the height may peak (a simulator sped up runs the
+        #: daemon's control loop relatively slower).
+        self.envelope_allowance_m = envelope_allowance_m
         self.result = StoryResult(min_height_m=min_height_m, max_height_m=max_height_m)
         self._t0 = time.monotonic()
         self._last: dict[str, Any] = {}
@@ -148,6 +154,12 @@ class Story:
         pos = self._vehicle().get("position_ned_m") or (0.0, 0.0, 0.0)
         return float(pos[0]), float(pos[1])
 
+    def _peak_since(self, t_s: float) -> float:
+        return max(
+            (x.height_m for x in self.result.track if x.t_s >= t_s),
+            default=self._height(),
+        )
+
     def _yaw(self) -> float:
         return float(self._vehicle().get("yaw_rad") or 0.0)
 
@@ -168,7 +180,11 @@ class Story:
         )
         self.result.steps.append(step)
         if gesture:
-            self.result.gestures.append((step.t_s, gesture))
+            # When the daemon recognised it (its acknowledgement), not when
+            # the step's outcome was known (a take-off takes seconds).
+            acks = [at for at, h in self.pilot.haptics() if h.kind == "ack"]
+            at = acks[-1] - self._t0 if acks else step.t_s
+            self.result.gestures.append((at, gesture))
         if self.on_step is not None:
             self.on_step(step, self.result.track[-1] if self.result.track else None)
         if not ok:
@@ -204,7 +220,8 @@ class Story:
                     self._record("(next step)", False, str(failure))
         finally:
             poller.cancel()
-            self.result.haptics = self.pilot.haptics()
+            # On the story's clock (seconds since it began), as the track.
+            self.result.haptics = [(at - self._t0, h) for at, h in self.pilot.haptics()]
         return self.result
 
     async def _steps(self) -> None:
@@ -224,9 +241,12 @@ class Story:
             "the take-off to complete",
         )
         h = self._height()
+        # The firmware says when its take-off is over; PX4 ends it within
+        # NAV_MC_ALT_RAD and hovers 0.4-1 m low (as the link accepts it).
+        t = self.takeoff_height_m
         self._record(
             "Up -> take off and hover",
-            h >= 0.8 * self.takeoff_height_m,
+            bool(self._vehicle().get("airborne")) and h >= max(0.5 * t, t - 1.5),
             f"hovering at {h:.2f} m ({n} attempt(s))",
             "up",
         )
@@ -252,25 +272,43 @@ class Story:
         )
 
         await self._gesture("up", "fly_up", "Up -> fly up")
-        start = self._height()
-        top = self.max_height_m - 0.35
+        start, climb_t0 = self._height(), self._now()
+        # Fly up stops ENVELOPE_MARGIN_M below hM (control.py); the height
+        # the autopilot reports stays below hM (PX4: its estimate wanders by
+        # up to 0.5 m while the vehicle holds, measured in tests/firmware).
+        margin = min(ENVELOPE_MARGIN_M, 0.25 * (self.max_height_m - self.min_height_m))
+        ceiling = (
+            self.max_height_m
+            + self.envelope_allowance_m
+            + (0.5 if self.autopilot == "px4" else 0.0)
+        )
+        top = self.max_height_m - margin - 0.3
         await self._wait(
             lambda: self._height() >= top, 40.0, f"the climb to {top:.1f} m"
         )
-        await p.still(1.0)
+        await p.still(2.0)
         levels = [h.level for _, h in p.haptics() if h.kind == "altitude"]
         rising = len(levels) >= 2 and max(levels) > levels[0]
+        peak = self._peak_since(climb_t0)
         self._record(
             "Up -> fly up to near hM",
-            self._height() > start + 1.0 and rising and max(levels, default=0) > 0.05,
-            f"{start:.1f} -> {self._height():.1f} m; altitude cue up to "
+            self._height() > start + 1.0
+            and rising
+            and max(levels, default=0) > 0.05
+            and peak <= ceiling,
+            f"{start:.1f} -> {self._height():.1f} m, peak {peak:.2f} m "
+            f"(hM {self.max_height_m:.1f}); altitude cue up to "
             f"{max(levels, default=0.0):.2f}",
             "up",
         )
 
         await self._gesture("down", "teleoperated", "Down -> teleoperation")
+        peak = self._peak_since(climb_t0)
         self._record(
-            "Down -> back to teleoperation", True, f"at {self._height():.1f} m", "down"
+            "Down -> back to teleoperation",
+            peak <= ceiling,
+            f"at {self._height():.1f} m, peak {peak:.2f} m",
+            "down",
         )
 
         await self._flip_step()

@@ -29,7 +29,7 @@ ArduCopter (:class:`ArduCopter`)
     level; RC_CHANNELS_OVERRIDE from SYSID_MYGCS only, expiring after
     RC_OVERRIDE_TIME; ALT_HOLD climb rate from the throttle stick (SITL's idle
     throttle of 1000 descends at PILOT_SPEED_UP); LAND at LAND_SPEED below
-    LAND_ALT_LOW; disarms by itself after landing (LAND: 11.5 s after
+    LAND_ALT_LOW; disarms by itself after landing (LAND: 2.6 s after
     touchdown as measured; elsewhere DISARM_DELAY with the throttle low).
 
 PX4 (:class:`Px4`)
@@ -166,6 +166,8 @@ FORCE_ARM = 2989
 FORCE_DISARM = 21196
 
 _POSITION_GAIN_PER_S = 0.8
+#: ArduCopter's vertical acceleration limit on a GUIDED velocity target.
+_GUIDED_ACCEL_Z_M_S2 = 1.0
 _YAW_GAIN_PER_S = 2.0
 _PHYSICS_DT_S = 0.01
 
@@ -1004,7 +1006,9 @@ class ArduCopter(Autopilot):
     HOME = (-35.363261, 149.165230, 584.0)  # SITL's CMAC
     AUTOPILOT_TYPE = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
     REFUSAL = FAILED
-    LAND_DETECT_S = 11.5
+    #: LAND: disarmed 2.6 s after touchdown (ArduCopter 4.7 SITL, measured by
+    #: tests/firmware: landed after 2.1 s, disarmed 0.5 s later).
+    LAND_DETECT_S = 2.6
     DEFAULT_RATES_HZ: ClassVar[Mapping[int, float | None]] = {
         mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
         mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
@@ -1035,8 +1039,9 @@ class ArduCopter(Autopilot):
         "SYSID_THISMAV": (1.0, _INT16),
     }
 
-    #: Take-off: WPNAV_SPEED_UP-limited climb that decelerates onto the target.
-    TAKEOFF = TakeoffProfile(climb_m_s=0.8, decel_m_s2=0.25)
+    #: Take-off: a climb that decelerates onto the target (ArduCopter 4.7
+    #: SITL, 2.5 m: up to 1.25 m/s, slowing from 1.3 m below at 0.6 m/s^2).
+    TAKEOFF = TakeoffProfile(climb_m_s=1.25, decel_m_s2=0.6)
 
     def __init__(self, settings: AutopilotSettings, vehicle: Quadrotor, now: float):
         """Power on in STABILIZE, disarmed, EKF waiting for GPS."""
@@ -1052,6 +1057,8 @@ class ArduCopter(Autopilot):
         self.guided = _Guided.IDLE
         self._holding = False
         self._target_vel = (0.0, 0.0, 0.0)
+        self._shaped_down_m_s = 0.0
+        self._shaped_at_s: float | None = None
         self._target_pos = (0.0, 0.0, 0.0)
         self._yaw_rate = 0.0
         self._yaw_target: float | None = None
@@ -1512,14 +1519,34 @@ class ArduCopter(Autopilot):
             if self._timed_out(now):
                 # GUID_TIMEOUT: velocity and yaw rate zeroed; stays in GUIDED.
                 self._yaw_rate = 0.0
-                return VelocityDemand(0.0, 0.0, 0.0, 0.0)
+                return VelocityDemand(0.0, 0.0, self._shaped_down(0.0, now), 0.0)
             vn, ve, vd = self._target_vel
-            return VelocityDemand(vn, ve, vd, self._guided_yaw_rate())
+            return VelocityDemand(
+                vn, ve, self._shaped_down(vd, now), self._guided_yaw_rate()
+            )
+        self._shaped_at_s = None
         n, e, d = self._target_pos
         hold = self._hold(n, e, d)
         return VelocityDemand(
             hold.north_m_s, hold.east_m_s, hold.down_m_s, self._guided_yaw_rate()
         )
+
+    def _shaped_down(self, down_m_s: float, now: float) -> float:
+        """Return the climb-rate target slewed at GUIDED_ACCEL_Z_M_S2.
+
+        ArduCopter shapes a velocity target with its vertical acceleration
+        limit before the controller flies it: from 1 m/s up a zero setpoint
+        costs 0.7-0.8 m more, and a climb slowing onto a height does not
+        overshoot (measured on ArduCopter 4.7 SITL by tests/firmware).
+        """
+        if self._shaped_at_s is None:
+            self._shaped_down_m_s = self.vehicle.state.v_down_m_s
+            self._shaped_at_s = now
+        step = _GUIDED_ACCEL_Z_M_S2 * max(0.0, now - self._shaped_at_s)
+        self._shaped_at_s = now
+        current = self._shaped_down_m_s
+        self._shaped_down_m_s = max(current - step, min(current + step, down_m_s))
+        return self._shaped_down_m_s
 
     # -- FLIP (mode_flip.cpp) --------------------------------------------------
 
@@ -1640,6 +1667,8 @@ _PX4_MANUAL = {Px4Mode.MANUAL, Px4Mode.ALTCTL, Px4Mode.POSCTL, Px4Mode.STABILIZE
 _PX4_AUTO = {Px4Mode.AUTO_TAKEOFF, Px4Mode.AUTO_LOITER, Px4Mode.AUTO_LAND}
 #: After "Failsafe activated": PX4 notices the loss this long after COM_OF_LOSS_T.
 _PX4_FAILSAFE_LATENCY_S = 0.06
+#: After an offboard-loss failsafe, setpoints this long bring OFFBOARD back.
+_PX4_RESTORE_S = 0.3
 _NAN = float("nan")
 
 
@@ -1686,6 +1715,7 @@ class Px4(Autopilot):
         "COM_DISARM_LAND": (2.0, _REAL32),
         "COM_DISARM_PRFLT": (10.0, _REAL32),
         "MIS_TAKEOFF_ALT": (2.5, _REAL32),
+        "NAV_MC_ALT_RAD": (0.8, _REAL32),
         "MPC_TKO_SPEED": (1.5, _REAL32),
         "MPC_TKO_RAMP_T": (3.0, _REAL32),
         "MPC_LAND_SPEED": (0.7, _REAL32),
@@ -1703,6 +1733,8 @@ class Px4(Autopilot):
         self.failsafe = False
         self._setpoint_value = _Px4Setpoint()
         self._last_setpoint_s = -math.inf
+        self._stream_since_s = -math.inf
+        self._offboard_failsafe = False
         self._hold_pos = (0.0, 0.0, 0.0)
         self._takeoff_height_m = 2.5
         self._landed_since_s: float | None = None
@@ -1826,7 +1858,9 @@ class Px4(Autopilot):
     def _enter(self, mode: Px4Mode) -> None:
         self.mode = mode
         self.failsafe = self.failsafe and mode in _PX4_MANUAL
-        if mode == Px4Mode.AUTO_LOITER:
+        # AUTO.LOITER holds, AUTO.LAND lands, where the vehicle can stop
+        # (PX4 SITL lands where it is, not at the take-off point).
+        if mode in (Px4Mode.AUTO_LOITER, Px4Mode.AUTO_LAND):
             self._hold_pos = self._stopping_point()
 
     def _arm_disarm(self, param1: float, param2: float, now: float) -> int:
@@ -1927,6 +1961,8 @@ class Px4(Autopilot):
         if not (has_pos or has_vel or accel):
             return
         self._setpoint_value = sp
+        if now - self._last_setpoint_s > self.param("COM_OF_LOSS_T"):
+            self._stream_since_s = now
         self._last_setpoint_s = now
 
     def _offboard_demand(self) -> VelocityDemand:
@@ -1987,9 +2023,15 @@ class Px4(Autopilot):
             )
             climb = profile.climb_rate_m_s(s.height_m, self._takeoff_height_m)
             n, e, _ = self._hold_pos
-            if self._takeoff_height_m - s.height_m < 0.1 and not self.landed:
+            # The take-off is over within NAV_MC_ALT_RAD of the altitude; the
+            # loiter then holds where the vehicle stops (as measured on PX4
+            # SITL: 0.4-0.6 m below the altitude asked for).
+            reached = self._takeoff_height_m - self.param("NAV_MC_ALT_RAD")
+            if s.height_m >= reached and not self.landed:
                 self._enter(Px4Mode.AUTO_LOITER)
-                self._hold_pos = (n, e, -self._takeoff_height_m)
+                hn, he, hd = self._hold_pos
+                self._hold_pos = (hn, he, max(hd, -self._takeoff_height_m))
+                return self._hold(*self._hold_pos)
             hold = self._hold(n, e, s.down_m)
             return VelocityDemand(hold.north_m_s, hold.east_m_s, -climb, 0.0)
         if mode == Px4Mode.AUTO_LOITER:
@@ -2028,6 +2070,19 @@ class Px4(Autopilot):
             > self.param("COM_OF_LOSS_T") + _PX4_FAILSAFE_LATENCY_S
         ):
             self._offboard_lost()
+        elif (
+            self._offboard_failsafe
+            and self.failsafe
+            and self.offboard_signal
+            and now - self._stream_since_s >= _PX4_RESTORE_S
+        ):
+            # The failsafe clears once setpoints stream again and PX4 goes
+            # back to OFFBOARD by itself (measured on PX4 v1.14 SITL: in
+            # OFFBOARD 0.8-0.9 s after the stream resumed).
+            self._text(INFO, "Failsafe cleared")
+            self.mode = Px4Mode.OFFBOARD
+            self.failsafe = False
+            self._offboard_failsafe = False
 
     def _update_landed(self, now: float) -> None:
         was = self.landed
@@ -2050,6 +2105,7 @@ class Px4(Autopilot):
             # Position (the default), Altitude or Manual: no RC, so it descends.
             self.mode = Px4Mode.POSCTL if action == 0 else Px4Mode.ALTCTL
         self.failsafe = True
+        self._offboard_failsafe = action != 4
 
 
 def _rotate(forward: float, right: float, yaw_rad: float) -> tuple[float, float]:

@@ -165,22 +165,26 @@ ARDUCOPTER_DYNAMICS = Dynamics(
     max_tilt_rad=math.radians(30.0),
     max_climb_m_s=2.5,
     max_descent_m_s=2.5,
-    spool_up_s=0.5,
+    # NAV_TAKEOFF: the climb starts 2.4-2.6 s after arming (motors spool up).
+    spool_up_s=2.4,
     # Lower than MOT_THST_HOVER's 0.35: with FLIP_THR_INC/DEC this reproduces
     # the measured flip (inverted at 0.56 s, level at 1.23 s, 3.9 m lost).
     hover_throttle=0.26,
 )
 
-#: PX4 1.14 with the SIH quadrotor: 2 m/s for 3 s covers 3.76 m and the
+#: PX4 1.14 with the SIH quadrotor: 2 m/s for 3 s covers 3.59 m and the
 #: vehicle is still near 1.5 m/s after 3 s; yaw rate 0.3 rad/s for 3 s turns
 #: 0.70 rad.
 PX4_DYNAMICS = Dynamics(
-    velocity_lag_s=0.0,
-    velocity_tau_s=0.3,
+    # After 2 m/s forward for 3 s, a zero setpoint: 1.4-2 m more, stopped
+    # after 1.1-1.6 s (PX4 v1.14 SITL, tests/firmware): a delay, then braking.
+    velocity_lag_s=0.2,
+    velocity_tau_s=0.2,
     velocity_slow_fraction=0.36,
     velocity_slow_tau_s=8.0,
-    brake_tau_s=0.4,
-    climb_tau_s=0.5,
+    brake_tau_s=0.7,
+    # 1 m/s up for 3 s: 2.5-2.6 m, then 0.5 m more after a zero setpoint.
+    climb_tau_s=0.35,
     yaw_rate_tau_s=0.674,
     max_accel_m_s2=5.0,
     max_tilt_rad=math.radians(45.0),

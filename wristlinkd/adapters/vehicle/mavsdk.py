@@ -247,12 +247,17 @@ class MavsdkLink(LinkEngine):
         for i, value in enumerate(params, start=1):
             # libmav reads JSON null as NaN (JSON has no NaN).
             fields[f"param{i}"] = None if math.isnan(value) else value
-        await self._quiet()
-        future = self._future()
-        direct.send_command_async(
-            self._message("COMMAND_LONG", fields), self._resolver(future)
-        )
-        result, ack = await self._outcome(name, future)
+        # As in _action_call: ask again when MAVSDK's own retries time out
+        # (mode switches, take-off and message intervals are idempotent).
+        for _ in range(self.settings.command_attempts):
+            await self._quiet()
+            future = self._future()
+            direct.send_command_async(
+                self._message("COMMAND_LONG", fields), self._resolver(future)
+            )
+            result, ack = await self._outcome(name, future)
+            if result != MavlinkDirectResult.TIMEOUT:
+                break
         if result != MavlinkDirectResult.SUCCESS:
             raise StepFailed(f"{name}: no COMMAND_ACK ({result.name.lower()})")
         code = int(json.loads(ack.fields_json).get("result", -1))
@@ -317,11 +322,18 @@ class MavsdkLink(LinkEngine):
 
     async def _action_call(self, name: str, method: str) -> None:
         await self._ready(name)
-        await self._quiet()
         since = self._now()
-        future = self._future()
-        getattr(self._action, method)(self._resolver(future))
-        result, _ = await self._outcome(name, future)
+        # MAVSDK gives up on a command after its own 0.5 s x 3 (not
+        # configurable in MAVSDK 4); a slow link or a busy PX4 SITL answers
+        # later. Arm, land and hold are idempotent: ask again, up to
+        # command_attempts times.
+        for _ in range(self.settings.command_attempts):
+            await self._quiet()
+            future = self._future()
+            getattr(self._action, method)(self._resolver(future))
+            result, _ = await self._outcome(name, future)
+            if result != ActionResult.TIMEOUT:
+                break
         if result != ActionResult.SUCCESS:
             words = _ACTION_WORDS.get(result, str(result.name).lower())
             raise StepFailed(f"{name}: {words}{self._said_since(since)}")
