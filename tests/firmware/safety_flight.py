@@ -28,8 +28,7 @@ the last one left the vehicle (ArduCopter is armable only ~41 s after boot):
    firmware refuses; it lands and disarms; Up is refused (not ready).
 
 Each flight runs in a Python process of its own (``fly_in_process``), as
-``flight.py``'s do, without asyncio's debug mode, and pickles its
-:class:`Flight` for ``test_safety.py``.
+``flight.py``'s do, and pickles its :class:`Flight` for ``test_safety.py``.
 """
 
 from __future__ import annotations
@@ -45,8 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from tests.firmware.flight import _child_env
-from tests.support.firmware import Fix
+from tests.support.firmware import Fix, realtime_env, realtime_preexec
 from tests.support.firmware_rig import FirmwareRig
 from wristlinkd.adapters.vehicle.autopilots import PX4_AUTO_LOITER, FlightMode
 from wristlinkd.adapters.vehicle.base import Autopilot
@@ -457,7 +455,9 @@ async def fly_in_process(autopilot: Autopilot, directory: Path) -> Flight:
     """Fly in a Python process of its own; return its :class:`Flight`.
 
     In one shared process two flights' pilots, relays and observers stalled
-    each other's links for a second at a time on a loaded machine.
+    each other's links for a second at a time on a loaded machine. The
+    process (and the daemon it starts) runs without asyncio's debug mode, at
+    the firmware harness's real-time priority.
     """
     out = _prepare(directory)
     process = await asyncio.create_subprocess_exec(
@@ -469,7 +469,8 @@ async def fly_in_process(autopilot: Autopilot, directory: Path) -> Flight:
         str(out),
         cwd=str(_ROOT),
         stdin=asyncio.subprocess.DEVNULL,
-        env=_child_env(),
+        env=realtime_env(),
+        preexec_fn=realtime_preexec,  # the daemon it starts inherits it
     )
     try:
         code = await process.wait()
