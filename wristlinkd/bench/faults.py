@@ -259,7 +259,9 @@ async def _vehicle(directory: Path, args: argparse.Namespace) -> dict[str, objec
             crashes += _crashed(rig)
     return {
         "vehicle_faults": rows,
-        "vehicle_detect_goal_s": HEARTBEAT_TIMEOUT_S,
+        # Lost heartbeat_timeout_s after the vehicle's last frame, which came
+        # just before the silence began; the goal allows one setpoint tick.
+        "vehicle_detect_goal_s": round(HEARTBEAT_TIMEOUT_S + 1 / SETPOINT_RATE_HZ, 2),
         "vehicle_crashes": crashes,
     }
 
@@ -585,8 +587,8 @@ def render(figures: Mapping[str, object]) -> str:
         out += [
             "\n  2. vehicle link (s; detected and alarm from the fault, restored "
             "and flying again from its end) [silent: detected <= "
-            f"heartbeat_timeout_s {f['vehicle_detect_goal_s']} s; every end "
-            "state recoverable]",
+            f"{f['vehicle_detect_goal_s']} s, heartbeat_timeout_s after the last "
+            "frame + one tick; every end state recoverable]",
             f"  {'autopilot':<10} {'fault':<20} {'detected':>8} {'alarm':>6} "
             f"{'restored':>8} {'flying again':>12}  end state",
         ]
