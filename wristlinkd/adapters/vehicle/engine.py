@@ -12,17 +12,24 @@ through MAVSDK).
 What the autopilots need (FIRMWARE-NOTES.md, issue 5), enforced here:
 
 * at least 1 s of setpoints before any switch into GUIDED / OFFBOARD;
-* a take-off is reported only once the vehicle is at the height and no
-  longer climbing; ArduCopter takes off without our setpoints (a velocity
-  setpoint ends GUIDED's take-off sub-mode, ``mode_guided.cpp``);
+* a take-off is reported only once the firmware says it is over: in the air
+  (EXTENDED_SYS_STATE), no longer climbing, at the height (ArduCopter), or
+  after PX4's own AUTO.TAKEOFF -> AUTO.LOITER, with a height tolerance that
+  survives PX4's estimator (measured on PX4 v1.14 SIH: it hovers 0.4-1 m
+  below the request). PX4's take-off altitude is AMSL: it is computed from
+  the home PX4 sets when it arms. ArduCopter takes off without our
+  setpoints (a velocity setpoint ends GUIDED's take-off sub-mode,
+  ``mode_guided.cpp``);
 * the POSITION_TARGET_LOCAL_NED echo is checked against what was sent
   (ArduCopter silently holds on a setpoint it cannot use), and leaving
   GUIDED / OFFBOARD by someone else's hand (RC, a ground station, a
   failsafe) is reported the same way: the setpoints are no longer followed;
 * a setpoint with a NaN or infinity goes out as all zeros (never its finite
   rest);
-* heartbeat loss within ``heartbeat_timeout_s``; telemetry is asked for
-  again (SET_MESSAGE_INTERVAL) every time the link comes up.
+* link loss when nothing at all comes from the vehicle for
+  ``heartbeat_timeout_s`` (any frame is a sign of life; only a heartbeat
+  restores the link); telemetry is asked for again (SET_MESSAGE_INTERVAL)
+  every time the link comes up.
 """
 
 from __future__ import annotations
@@ -44,6 +51,7 @@ from wristlinkd.adapters.vehicle.autopilots import (
     PX4_AUTO_TAKEOFF,
     FlightMode,
     guided_mode,
+    mode_name,
 )
 from wristlinkd.adapters.vehicle.base import (
     MIN_STREAM_BEFORE_MODE_S,
@@ -61,7 +69,10 @@ from wristlinkd.adapters.vehicle.base import (
     flu_to_body_ned,
 )
 from wristlinkd.adapters.vehicle.tlog import TlogWriter
-from wristlinkd.adapters.vehicle.tracking import TelemetryTracker
+from wristlinkd.adapters.vehicle.tracking import (
+    MAV_LANDED_STATE_IN_AIR,
+    TelemetryTracker,
+)
 from wristlinkd.adapters.vehicle.transport import Transport, open_transport
 from wristlinkd.core.effects import Flip, Hold, Land, SetpointFlu, Takeoff
 from wristlinkd.core.endpoints import Scheme
@@ -141,6 +152,16 @@ _TAKEOFF_MARGIN_M = 0.25
 _TAKEOFF_MARGIN_RATIO = 0.1
 #: ...once it climbs slower than this.
 _TAKEOFF_SETTLED_M_S = 0.3
+#: Once PX4 has flown AUTO.TAKEOFF -> AUTO.LOITER by itself, its height may
+#: be this far below the request: it ends the take-off within
+#: NAV_MC_ALT_RAD (0.8 m) and holds there, it sets its home again where it
+#: detects the take-off (0.2 m up), and its estimate drifts by tenths of a
+#: metre (measured on PX4 v1.14 SIH: 1.5-2.1 m for 2.5 m). The firmware's word
+#: ends the take-off; the height only has to be at least the larger of
+#: ``target - _TAKEOFF_DRIFT_M`` and half the target.
+_TAKEOFF_DRIFT_M = 1.5
+#: How long to wait after arming for telemetry carrying the new home.
+_FRESH_HOME_WAIT_S = 1.0
 
 
 class StepFailed(Exception):
@@ -189,6 +210,7 @@ class LinkEngine:
         self._link_ok = False
         self._first_heartbeat: asyncio.Event | None = None
         self._hb_timer: asyncio.TimerHandle | None = None
+        self._heard_at = -math.inf  # the vehicle's last frame (loop time)
         self._heartbeats = 0
         self._problem = ""
         self._tasks: set[asyncio.Task[None]] = set()
@@ -203,6 +225,8 @@ class LinkEngine:
         self._flipping = False
         self._statustexts: deque[tuple[float, str]] = deque(maxlen=16)
         self._guard_since: float | None = None
+        #: Someone else took the vehicle out of GUIDED / OFFBOARD (reported).
+        self._taken = False
         self._counters = LinkCounters()
         self._vehicle_signs = False
         self._bad_signatures = 0
@@ -437,6 +461,7 @@ class LinkEngine:
             self._on_heartbeat(msg, src, now)
         if src != self._target:
             return
+        self._heard_at = asyncio.get_running_loop().time()
         if msg.get_header().incompat_flags & MAVLINK_IFLAG_SIGNED:
             self._note_vehicle_signs()
         if kind == "COMMAND_ACK":
@@ -491,12 +516,12 @@ class LinkEngine:
         elif src != self._target:
             return
         self._heartbeats += 1
-        if self._hb_timer is not None:
-            self._hb_timer.cancel()
         loop = asyncio.get_running_loop()
-        self._hb_timer = loop.call_later(
-            self.settings.heartbeat_timeout_s, self._on_heartbeat_timeout
-        )
+        self._heard_at = loop.time()
+        if self._hb_timer is None:
+            self._hb_timer = loop.call_later(
+                self.settings.heartbeat_timeout_s, self._on_heartbeat_timeout
+            )
         if self._link_ok:
             return
         first = not self._heard
@@ -516,14 +541,29 @@ class LinkEngine:
         self._telemetry_changed(True)
 
     def _on_heartbeat_timeout(self) -> None:
+        """The link is lost when nothing at all came for ``heartbeat_timeout_s``.
+
+        Any frame from the vehicle counts as a sign of life, not only its 1 Hz
+        heartbeat: on real PX4 SITL under load the heartbeat came 1.3-2.2 s
+        apart while ATTITUDE streamed at 20 Hz, and on a lossy radio one lost
+        heartbeat makes a 2 s gap; either was a spurious "link lost" that
+        threw the pilot out of Teleoperated. Only a heartbeat restores it.
+        """
         self._hb_timer = None
         if not self._link_ok:
             return
+        timeout = self.settings.heartbeat_timeout_s
+        loop = asyncio.get_running_loop()
+        quiet = loop.time() - self._heard_at
+        if quiet < timeout:  # heard from since: wait for the rest
+            self._hb_timer = loop.call_later(
+                timeout - quiet, self._on_heartbeat_timeout
+            )
+            return
         self._link_ok = False
         self._tracker.forget_readiness()
-        timeout = self.settings.heartbeat_timeout_s
-        log.warning("vehicle link lost: no heartbeat for %.1f s", timeout)
-        self._put(VehicleLinkLost(f"no heartbeat for {timeout:.1f} s"))
+        log.warning("vehicle link lost: nothing heard for %.1f s", timeout)
+        self._put(VehicleLinkLost(f"nothing heard for {timeout:.1f} s"))
         self._telemetry_changed(True)
         self._check_waiters()
         self._link_lost()
@@ -620,22 +660,38 @@ class LinkEngine:
 
         An RC mode switch, a ground station or the autopilot's own failsafe
         (battery, EKF, geofence) took the vehicle: our setpoints are ignored
-        from now on, which is what the machine must know.
+        from now on, which is what the machine must know. Each further change
+        while it is out of our hands is reported too: PX4's failsafes hold
+        (AUTO.LOITER) for COM_FAIL_ACT_T before they land, and the pilot must
+        feel the landing begin, not only the hold.
         """
         t = self._tracker
+        if t.custom_mode == self._guided.custom_mode or not t.armed:
+            self._taken = False  # back under guided control, or on the ground
+            return
         task = self._command_task
         if (
-            before != self._guided.custom_mode
-            or not (self._link_ok and t.armed)
+            not self._link_ok
             or (task is not None and not task.done())
             or self._flipping
             or now - self._stream_last_s > _STREAM_GAP_S
         ):
             return
-        reason = (
-            f"the vehicle left {self._guided.name} for {t.mode} (an RC switch, a "
-            "ground station or its own failsafe): it no longer follows the setpoints"
-        )
+        who = "an RC switch, a ground station or its own failsafe"
+        if before == self._guided.custom_mode:
+            reason = (
+                f"the vehicle left {self._guided.name} for {t.mode} ({who}): "
+                "it no longer follows the setpoints"
+            )
+        elif self._taken and before is not None:
+            was = mode_name(self.settings.autopilot, before)
+            reason = (
+                f"the vehicle switched from {was} to {t.mode} ({who}): it still "
+                "does not follow the setpoints"
+            )
+        else:
+            return
+        self._taken = True
         log.warning("%s", reason)
         self._put(CommandRejected("setpoint", reason))
 
@@ -690,10 +746,27 @@ class LinkEngine:
     async def _loiter_mode(self) -> None:
         await self._set_mode(PX4_AUTO_LOITER if self._px4 else self._guided)
 
-    async def _takeoff_command(self, height_m: float) -> None:
+    async def _takeoff_command(
+        self, height_m: float, *, armed_s: float | None = None
+    ) -> None:
         if self._px4:
-            home = self._tracker.home_amsl_m
-            # PX4's NAV_TAKEOFF altitude is AMSL; NaN: MIS_TAKEOFF_ALT.
+            # PX4's NAV_TAKEOFF altitude is AMSL (NaN: MIS_TAKEOFF_ALT). PX4
+            # moves its home while disarmed and sets it again where it arms
+            # (half a metre apart on SIH): take the home current now, from a
+            # GLOBAL_POSITION_INT that came after the arming.
+            t = self._tracker
+            if armed_s is not None:
+                with contextlib.suppress(StepFailed):
+                    await self._until(
+                        lambda: t.global_time_s > armed_s,
+                        _FRESH_HOME_WAIT_S,
+                        "for the home set at arming",
+                    )
+            home = (
+                t.global_home_amsl_m
+                if t.global_home_amsl_m is not None
+                else (t.home_amsl_m)
+            )
             amsl = math.nan if home is None else home + height_m
             params = self._params(*([math.nan] * 6), amsl)
         else:
@@ -847,18 +920,36 @@ class LinkEngine:
             raise StepFailed(f"vehicle not ready: {reason}")
         target = max(0.5, height_m) if math.isfinite(height_m) else 0.5
         reached = target - max(_TAKEOFF_MARGIN_M, _TAKEOFF_MARGIN_RATIO * target)
+        # What the firmware says ends the take-off: PX4 leaves AUTO.TAKEOFF for
+        # AUTO.LOITER by itself, in the air and no longer climbing; then a
+        # looser height check is enough (see _TAKEOFF_DRIFT_M).
+        drifted = max(target - _TAKEOFF_DRIFT_M, 0.5 * target)
+        seen_takeoff_mode = False
 
         def climbed() -> bool:
             # At height and no longer climbing: the autopilot's own take-off
             # is over (PX4 also leaves AUTO.TAKEOFF), so nothing cuts it short.
+            nonlocal seen_takeoff_mode
             h = t.height_m(self._now())
             if not t.armed:
                 raise StepFailed("disarmed during takeoff")
+            if self._px4 and t.mode == PX4_AUTO_TAKEOFF.name:
+                seen_takeoff_mode = True
+                return False
             v = t.velocity_ned_m_s
             settled = v is None or abs(v[2]) < _TAKEOFF_SETTLED_M_S
-            if self._px4 and t.mode == PX4_AUTO_TAKEOFF.name:
-                settled = False
-            return h is not None and h >= reached and settled
+            in_air = (
+                t.landed_state == MAV_LANDED_STATE_IN_AIR
+                if t.landed_state is not None
+                else t.airborne(self._now())
+            )
+            if h is None or not (settled and in_air):
+                return False
+            if not self._px4:
+                return h >= reached
+            if t.mode != PX4_AUTO_LOITER.name:
+                return False
+            return h >= (drifted if seen_takeoff_mode else reached)
 
         timeout = self.settings.takeoff_timeout_s
         what = f"climbing to {target:.1f} m"
@@ -869,7 +960,7 @@ class LinkEngine:
                 # PR 20695): arm in Hold (AUTO.LOITER) instead.
                 await self._loiter_mode()
             await self._arm()
-            await self._takeoff_command(target)
+            await self._takeoff_command(target, armed_s=self._now())
             await self._until(climbed, timeout, what)
             await self._set_mode(self._guided)
         else:
