@@ -499,11 +499,11 @@ register(
 #: The spotter's decision threshold (on the ensemble's mean probability)
 #: when training cannot choose one (``threshold`` not given and fewer than
 #: :data:`SPOTTER_THRESHOLD_FOLDS` people to choose it by cross-validation,
-#: e.g. one person's own recordings). It is what the nested choice
-#: (:func:`choose_spotter_threshold`) picked on all of GRWD's 35 subjects
-#: with GeoTec and BasicMotions, README "Figures":
+#: e.g. one person's own recordings). 0.7 is the choice of the earlier,
+#: 1.6 s ensemble on GRWD with GeoTec and BasicMotions; the nested choice
+#: (:func:`choose_spotter_threshold`) of the current spotter on all of them,
 #:   wristlinkd train --method spotter $ALL --out spotter.json --json
-#: (docs/figures/train-spotter.json; a test keeps the two equal).
+#: (figure ``train-spotter``), is not measured yet (README "Figures").
 SPOTTER_THRESHOLD = 0.7
 #: The thresholds the nested choice tries.
 SPOTTER_THRESHOLD_GRID: tuple[float, ...] = (
