@@ -21,15 +21,14 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import pickle
-import sys
 import time
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-from tests.support.firmware import realtime_env, realtime_preexec, run_sitl
+from tests.firmware.child import ChildFailed, in_process
+from tests.support.firmware import run_sitl
 from tests.support.sim import start_sim
 from wristlinkd.adapters.vehicle.backends import create_link
 from wristlinkd.adapters.vehicle.base import (
@@ -78,8 +77,9 @@ SETTLE_S = 3.0
 #: The stream ends this long into a 2 m/s forward leg...
 BEFORE_END_S = 2.0
 #: ...and stays off this long (ArduCopter flies on 3.4 s, brakes by 4.4 s;
-#: PX4 fails over after 1.1 s).
-STREAM_OFF_S = {Autopilot.ARDUPILOT: 7.0, Autopilot.PX4: 4.0}
+#: PX4 fails over after 1.1 s and is slow, in POSCTL, after 3.4 s: 4 s was
+#: too short to see a second of it).
+STREAM_OFF_S = {Autopilot.ARDUPILOT: 7.0, Autopilot.PX4: 5.5}
 FLIP_FROM_M = 7.5
 #: The envelope leg: hM this far above, Fly up at the demo's climb speed.
 ENVELOPE_RISE_M = 4.0
@@ -464,69 +464,26 @@ async def _fly(target: Target, workdir: Path, rec: Recording) -> None:
                 rec.homes_amsl_m = list(handle.observer.homes)
 
 
-def _target(target_id: str) -> Target:
+def target(target_id: str) -> Target:
+    """Return the target a pytest id names (``mavlink-px4-firmware``)."""
     backend, autopilot, where = target_id.split("-")
     return Target(backend, Autopilot(autopilot), firmware=where == "firmware")
 
 
-_ROOT = Path(__file__).resolve().parents[2]
+async def fly_named(target_id: str, workdir: str, delay_s: str) -> Recording:
+    """Fly the target named by its id (``child.in_process``'s entry point)."""
+    return await fly(target(target_id), Path(workdir), float(delay_s))
 
 
-async def fly_in_process(target: Target, workdir: Path, delay_s: float) -> Recording:
-    """Fly ``target`` in a Python process of its own; return its recording.
-
-    One process per flight: MAVSDK's C++ threads contend for this
-    interpreter's GIL, and in one shared process they stalled the other
-    flights' links for seconds; separate processes also use both cores.
-    """
-    out = _prepare(workdir)
-    process = await asyncio.create_subprocess_exec(
-        sys.executable,
-        "-m",
-        "tests.firmware.flight",
-        target.id,
-        str(workdir),
-        str(delay_s),
-        str(out),
-        cwd=str(_ROOT),
-        stdin=asyncio.subprocess.DEVNULL,
-        env=realtime_env(),
-        preexec_fn=realtime_preexec,
-    )
+async def fly_in_process(t: Target, workdir: Path, delay_s: float) -> Recording:
+    """Fly ``t`` in a Python process of its own (``child.py``); return its recording."""
     try:
-        code = await process.wait()
-    finally:
-        if process.returncode is None:
-            process.kill()
-            await process.wait()
-    return _load(out, target, code)
-
-
-def _prepare(workdir: Path) -> Path:
-    workdir.mkdir(parents=True, exist_ok=True)
-    return workdir / "recording.pickle"
-
-
-def _load(out: Path, target: Target, code: int) -> Recording:
-    if code != 0 or not out.exists():
-        rec = Recording(target)
-        rec.failure = f"the flight process exited {code}"
-        return rec
-    loaded: Recording = pickle.loads(out.read_bytes())
-    return loaded
-
-
-def main(argv: list[str]) -> int:
-    """Fly one target and pickle its recording (``fly_in_process``'s child)."""
-    # Run as __main__: pickle this module's classes under their real name.
-    from tests.firmware import flight
-
-    target_id, workdir, delay, out = argv
-    target = flight._target(target_id)
-    rec = asyncio.run(flight.fly(target, Path(workdir), float(delay)))
-    Path(out).write_bytes(pickle.dumps(rec))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+        rec: Recording = await in_process(
+            "tests.firmware.flight:fly_named",
+            [t.id, str(workdir), str(delay_s)],
+            workdir,
+        )
+    except ChildFailed as e:
+        rec = Recording(t)
+        rec.failure = str(e)
+    return rec

@@ -102,7 +102,8 @@ class ControlSettings:
         max_accel_m_s2: slew limit on each velocity component.
         max_yaw_accel_rad_s2: slew limit on the yaw rate.
         k_height: 1/s; the vertical speed is limited to ``k_height`` times the
-            distance to the envelope bound, so climbs stop smoothly at hM.
+            distance to where Fly up / Fly down stop (ENVELOPE_MARGIN_M
+            inside the envelope), so they stop smoothly.
         zero_tilt_on_engage: take the roll / pitch at engagement as neutral.
     """
 

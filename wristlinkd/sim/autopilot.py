@@ -167,7 +167,7 @@ FORCE_DISARM = 21196
 
 _POSITION_GAIN_PER_S = 0.8
 #: ArduCopter's vertical acceleration limit on a GUIDED velocity target.
-_GUIDED_ACCEL_Z_M_S2 = 1.0
+_GUIDED_ACCEL_Z_M_S2 = 1.2
 _YAW_GAIN_PER_S = 2.0
 _PHYSICS_DT_S = 0.01
 
@@ -1535,9 +1535,10 @@ class ArduCopter(Autopilot):
         """Return the climb-rate target slewed at GUIDED_ACCEL_Z_M_S2.
 
         ArduCopter shapes a velocity target with its vertical acceleration
-        limit before the controller flies it: from 1 m/s up a zero setpoint
-        costs 0.7-0.8 m more, and a climb slowing onto a height does not
-        overshoot (measured on ArduCopter 4.7 SITL by tests/firmware).
+        limit before the controller flies it: 1 m/s up for 3 s gains 2.27 m,
+        a zero setpoint then 0.72 m more, and a climb slowing onto a height
+        does not overshoot (measured on ArduCopter 4.7 SITL by
+        tests/firmware; 1.2 m/s^2 reproduces both).
         """
         if self._shaped_at_s is None:
             self._shaped_down_m_s = self.vehicle.state.v_down_m_s
