@@ -77,14 +77,23 @@ FIGURES = (
     ),
     Figure("envelope_settle_m", "... height minus hM 5 s after", "m", None),
     Figure("flip_height_loss_m", "flip from GUIDED at 7.5 m: height lost", "m", 1.2),
-    # PX4 SIH: 0.55-0.64 over five flights (0.3 m/s crawl near the ground on
-    # some, none on others); the simulated AUTO.LAND descends at 0.7 below
-    # MPC_LAND_ALT2 throughout (not recalibrated yet).
-    Figure("land_descent_m_s", "land: mean descent rate to touchdown", "m/s", 0.2),
+    # PX4 SIH: 0.48-0.64 over six flights (0.5-0.6 m/s below 5 m, a 0.3 m/s
+    # crawl near the ground on some flights, none on others); the simulated
+    # AUTO.LAND descends at 0.7 below MPC_LAND_ALT2 throughout: not yet
+    # recalibrated, so compared on ArduCopter only.
+    Figure(
+        "land_descent_m_s",
+        "land: mean descent rate to touchdown",
+        "m/s",
+        0.15,
+        only="ardupilot",
+    ),
     # PX4 SIH: 2.5, 4.4, 4.5 and 6.6 s over two runs (its height estimate
     # on the ground moves the touchdown); compared on ArduCopter only.
     Figure("land_disarm_s", "... touchdown to disarmed", "s", 1.5, 1, "ardupilot"),
-    Figure("land_offset_m", "land: touchdown from where LAND was sent", "m", 1.0),
+    # Both land where they are; PX4 SIH's position estimate wanders (0.48-1.01
+    # m reported on the firmware, 0.33 m on ArduCopter).
+    Figure("land_offset_m", "land: touchdown from where LAND was sent", "m", 1.5),
 )
 
 
