@@ -36,15 +36,14 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import pickle
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from tests.support.firmware import Fix, realtime_env, realtime_preexec
+from tests.firmware.child import ChildFailed, in_process
+from tests.support.firmware import Fix
 from tests.support.firmware_rig import FirmwareRig
 from wristlinkd.adapters.vehicle.autopilots import PX4_AUTO_LOITER, FlightMode
 from wristlinkd.adapters.vehicle.base import Autopilot
@@ -448,7 +447,9 @@ async def fly(autopilot: Autopilot, directory: Path) -> Flight:
     return f
 
 
-_ROOT = Path(__file__).resolve().parents[2]
+async def fly_named(autopilot: str, directory: str) -> Flight:
+    """:func:`fly` with string arguments (the child process's entry point)."""
+    return await fly(Autopilot(autopilot), Path(directory))
 
 
 async def fly_in_process(autopilot: Autopilot, directory: Path) -> Flight:
@@ -457,55 +458,17 @@ async def fly_in_process(autopilot: Autopilot, directory: Path) -> Flight:
     In one shared process two flights' pilots, relays and observers stalled
     each other's links for a second at a time on a loaded machine. The
     process (and the daemon it starts) runs without asyncio's debug mode, at
-    the firmware harness's real-time priority.
+    the firmware harness's real-time priority (``tests/firmware/child.py``).
     """
-    out = _prepare(directory)
-    process = await asyncio.create_subprocess_exec(
-        sys.executable,
-        "-m",
-        "tests.firmware.safety_flight",
-        autopilot.value,
-        str(directory),
-        str(out),
-        cwd=str(_ROOT),
-        stdin=asyncio.subprocess.DEVNULL,
-        env=realtime_env(),
-        preexec_fn=realtime_preexec,  # the daemon it starts inherits it
-    )
     try:
-        code = await process.wait()
-    finally:
-        if process.returncode is None:
-            process.kill()
-            await process.wait()
-    return _load(out, autopilot, code)
-
-
-def _prepare(directory: Path) -> Path:
-    directory.mkdir(parents=True, exist_ok=True)
-    return directory / "flight.pickle"
-
-
-def _load(out: Path, autopilot: Autopilot, code: int) -> Flight:
-    if code != 0 or not out.exists():
-        return Flight(autopilot, failure=f"the flight process exited {code}")
-    loaded: Flight = pickle.loads(out.read_bytes())
-    return loaded
-
-
-def main(argv: list[str]) -> int:
-    """Fly one firmware and pickle its flight (``fly_in_process``'s child)."""
-    # Run as __main__: pickle this module's classes under their real name.
-    from tests.firmware import safety_flight
-
-    autopilot, directory, out = argv
-    f = asyncio.run(safety_flight.fly(Autopilot(autopilot), Path(directory)))
-    Path(out).write_bytes(pickle.dumps(f))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+        flight: Flight = await in_process(
+            "tests.firmware.safety_flight:fly_named",
+            [autopilot.value, str(directory)],
+            directory,
+        )
+    except ChildFailed as e:
+        return Flight(autopilot, failure=f"the flight process: {e}")
+    return flight
 
 
 # -- the figures -------------------------------------------------------------------
