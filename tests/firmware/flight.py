@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from tests.firmware.child import ChildFailed, in_process
-from tests.support.firmware import run_sitl
+from tests.support.firmware import Fix, run_sitl
 from tests.support.sim import start_sim
 from wristlinkd.adapters.vehicle.backends import create_link
 from wristlinkd.adapters.vehicle.base import (
@@ -104,25 +104,12 @@ class Target:
 
 
 @dataclass(frozen=True, slots=True)
-class TelemetrySample:
-    """The link's telemetry at one stream tick."""
+class TelemetrySample(Fix):
+    """The link's telemetry at one stream tick: a fix with the link's state."""
 
-    t_s: float
-    north_m: float
-    east_m: float
-    height_m: float
-    v_north_m_s: float
-    v_east_m_s: float
-    v_up_m_s: float
-    yaw_rad: float
     mode: str
     armed: bool
     airborne: bool
-
-    @property
-    def speed_m_s(self) -> float:
-        """Return the horizontal speed."""
-        return math.hypot(self.v_north_m_s, self.v_east_m_s)
 
 
 @dataclass
