@@ -67,8 +67,17 @@ FIGURES = (
     Figure("climb_m", "1 m/s up for 3 s: height gained", "m", 0.5),
     Figure("climb_stop_m", "... height gained after the zero", "m", 0.25),
     Figure("stream_flies_on_s", "stream ends at 2 m/s: flies on for", "s", 0.8, 1),
-    Figure("stream_stop_s", "... stopped after", "s", 1.2, 1),
-    Figure("stream_stop_m", "... distance flown after the last setpoint", "m", 1.5),
+    # PX4 v1.14 fails over to POSCTL, which with no RC descends blind and
+    # drifts at 0.2-0.4 m/s: some runs never read "stopped" (under 0.3 m/s
+    # for 1 s) before the hold. Compared on ArduCopter, reported on PX4.
+    Figure("stream_stop_s", "... stopped after", "s", 1.2, 1, "ardupilot"),
+    Figure(
+        "stream_stop_m",
+        "... distance flown after the last setpoint",
+        "m",
+        1.5,
+        only="ardupilot",
+    ),
     Figure("stream_mode_change_s", "... leaves GUIDED / OFFBOARD after", "s", 0.8, 1),
     Figure("stream_height_loss_m", "... height lost until the hold", "m", 0.6),
     Figure("hold_s", "hold: back in GUIDED / OFFBOARD after", "s", 1.5, 1),
