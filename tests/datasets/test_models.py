@@ -122,8 +122,10 @@ def test_the_spotter_starter_runs_in_the_daemons_session_at_100_hz() -> None:
 
     assert [d.label for d in seen] == labels
     status = runner.status()
-    # The starter's own threshold (chosen on other generated people).
-    assert status.threshold == spotter.threshold == 0.97
+    # The starter's own threshold, the one its training chose on other
+    # generated people (recorded in the file's provenance).
+    chosen = json.loads(starter_model("spotter"))["training"]["threshold_choice"]
+    assert status.threshold == spotter.threshold == chosen["chosen"]
     assert set(status.scores) == set(spotter.labels)
     assert all(0.0 <= v <= 1.0 for v in status.scores.values())
     assert spotter.evaluations > 0
