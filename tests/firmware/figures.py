@@ -54,7 +54,9 @@ FIGURES = (
     ),
     Figure("ready_s", "ready (armable) after the first heartbeat", "s", 4.0, 1),
     Figure("ground_drift_m", "height drift on the ground, ready to arming", "m", 0.6),
-    Figure("home_drift_m", "home altitude drift before arming (observer)", "m", None),
+    Figure(
+        "home_drift_m", "home altitude drift before arming (HOME_POSITION)", "m", None
+    ),
     Figure("takeoff_s", "take-off 2.5 m: command to TakeoffCompleted", "s", 3.0, 1),
     Figure("takeoff_height_m", "take-off 2.5 m: height when completed", "m", 0.4),
     Figure("takeoff_climb_m_s", "take-off: fastest climb", "m/s", 0.3),
@@ -153,8 +155,10 @@ def figures(rec: Recording) -> dict[str, float | None]:
     out["ready_s"] = rec.ready_wall_s - rec.heartbeat_s
     ground = [s.height_m for s in rec.between("ready", "takeoff")]
     out["ground_drift_m"] = max(ground) - min(ground) if ground else None
-    homes = [a for t, a in rec.homes_amsl_m if t < m["takeoff"]]
-    out["home_drift_m"] = max(homes) - min(homes) if len(homes) > 1 else None
+    # The link's HOME_POSITIONs (on the .tlog's clock) until the take-off
+    # command, which arms.
+    homes = [a for t, a in rec.homes_amsl_m if t < rec.unix_marks["takeoff"]]
+    out["home_drift_m"] = max(homes) - min(homes) if homes else None
     out["takeoff_s"] = m["takeoff-done"] - m["takeoff"]
     out["takeoff_height_m"] = rec.at(m["takeoff-done"]).height_m
     out["takeoff_climb_m_s"] = max(

@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
+from pymavlink import mavutil
+
 from tests.firmware.child import ChildFailed, in_process
 from tests.support.firmware import Fix, run_sitl
 from tests.support.sim import start_sim
@@ -125,7 +127,10 @@ class Recording:
         status: the link's status at the end.
         failure: why the flight stopped early (``""`` if it did not).
         firmware_log: the firmware's last console lines (firmware only).
-        homes_amsl_m: HOME_POSITION altitudes seen on the observer port.
+        homes_amsl_m: ``(Unix time, altitude AMSL m)`` of every
+            HOME_POSITION the link received (read back from its .tlog: the
+            same path on the firmware and on the simulator).
+        unix_marks: ``marks`` on the wall clock (Unix seconds, the .tlog's).
         launched_s: when the vehicle's process was started (wall clock).
         heartbeat_s: when the link heard its first heartbeat.
         ready_wall_s: when the link said ready (the other times, ``marks``
@@ -141,6 +146,7 @@ class Recording:
     samples: list[TelemetrySample] = field(default_factory=list)
     events: list[tuple[float, VehicleEvent]] = field(default_factory=list)
     marks: dict[str, float] = field(default_factory=dict)
+    unix_marks: dict[str, float] = field(default_factory=dict)
     early_takeoff: VehicleEvent | None = None
     status: LinkStatus | None = None
     failure: str = ""
@@ -242,6 +248,7 @@ class _Flight:
 
     def mark(self, name: str) -> None:
         self.rec.marks[name] = self.clock()
+        self.rec.unix_marks[name] = time.time()
 
     async def until(
         self, condition: Callable[[], bool], timeout_s: float, what: str
@@ -446,9 +453,26 @@ async def _fly(target: Target, workdir: Path, rec: Recording) -> None:
                 await tasks[1]
             await link.close()
             await tasks[0]
+            rec.homes_amsl_m = link_homes(workdir / "tlogs", rec.system_id)
             if target.firmware:
                 rec.firmware_log = handle.log_tail(40)
-                rec.homes_amsl_m = list(handle.observer.homes)
+
+
+def link_homes(tlogs: Path, system_id: int) -> list[tuple[float, float]]:
+    """Return ``(Unix time, altitude AMSL m)`` of every HOME_POSITION in ``tlogs``.
+
+    Every one, not only the changes: one stable home is a drift of 0.
+    """
+    homes: list[tuple[float, float]] = []
+    for path in sorted(tlogs.glob("*.tlog")):
+        log = mavutil.mavlink_connection(str(path))
+        try:
+            while (msg := log.recv_match(type="HOME_POSITION")) is not None:
+                if msg.get_srcSystem() == system_id:
+                    homes.append((float(msg._timestamp), msg.altitude / 1000.0))
+        finally:
+            log.close()
+    return homes
 
 
 def target(target_id: str) -> Target:
