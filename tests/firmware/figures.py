@@ -79,17 +79,12 @@ FIGURES = (
     ),
     Figure("envelope_settle_m", "... height minus hM 5 s after", "m", None),
     Figure("flip_height_loss_m", "flip from GUIDED at 7.5 m: height lost", "m", 1.2),
-    # PX4 SIH: 0.48-0.64 over six flights (0.5-0.6 m/s below 5 m, a 0.3 m/s
-    # crawl near the ground on some flights, none on others); the simulated
-    # AUTO.LAND descends at 0.7 below MPC_LAND_ALT2 throughout: not yet
-    # recalibrated, so compared on ArduCopter only.
-    Figure(
-        "land_descent_m_s",
-        "land: mean descent rate to touchdown",
-        "m/s",
-        0.15,
-        only="ardupilot",
-    ),
+    # PX4 SIH: 0.48-0.65 over eight flights from 7.5-9 m: about 1 m/s above
+    # 5 m (MPC_LAND_ALT1/ALT2), 0.6-0.7 below, and on the latest flights
+    # the crawl (MPC_LAND_CRWL, 0.2-0.3 m/s) for the last metre of its
+    # measured distance to the ground (MPC_LAND_ALT3), where its height
+    # estimate may be 0.3 m off. The simulated AUTO.LAND does the same.
+    Figure("land_descent_m_s", "land: mean descent rate to touchdown", "m/s", 0.15),
     # PX4 SIH: 2.5, 4.4, 4.5 and 6.6 s over two runs (its height estimate
     # on the ground moves the touchdown); compared on ArduCopter only.
     Figure("land_disarm_s", "... touchdown to disarmed", "s", 1.5, 1, "ardupilot"),

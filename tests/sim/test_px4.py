@@ -222,8 +222,13 @@ def test_nav_takeoff_altitude_is_amsl_with_a_minimum() -> None:
     assert 3.3 <= rig.state.height_m <= 3.8  # 4 m less NAV_MC_ALT_RAD, braking
 
 
-def test_auto_land_lands_and_disarms_as_measured() -> None:
-    """AUTO.LAND from 2.5 m: landed after ~4.25 s, disarmed at ~6.3 s."""
+def test_auto_land_crawls_the_last_metre_lands_and_disarms() -> None:
+    """AUTO.LAND from 2.5 m: 0.7 m/s, MPC_LAND_CRWL below 1 m, disarmed 2 s later.
+
+    PX4 SIH's AUTO.LAND flights in tests/firmware slow to 0.2-0.3 m/s for
+    the last metre (MPC_LAND_ALT3, with its distance to the ground); one
+    flight from 2.5 m in FIRMWARE-NOTES.md landed after 4.25 s, without.
+    """
     rig = px4(params={"NAV_MC_ALT_RAD": 0.05})  # type: ignore[arg-type]
     rig.run(1.5)
     rig.command(M.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7)
@@ -231,10 +236,14 @@ def test_auto_land_lands_and_disarms_as_measured() -> None:
     rig.run_until(lambda: rig.ap.custom_mode == LOITER, 20.0)
     rig.run(3.0)
     assert rig.set_mode(1, 4, 6) == ACCEPTED
-    landed = rig.run_until(lambda: rig.ap.landed, 15.0)
-    assert 3.9 <= landed <= 4.6
-    disarmed = landed + rig.run_until(lambda: not rig.ap.armed, 5.0)
-    assert 6.0 <= disarmed <= 6.6
+    landed = rig.run_until(lambda: rig.state.height_m < 1.5, 10.0)
+    assert rig.state.v_down_m_s == pytest.approx(0.7, abs=0.05)
+    landed += rig.run_until(lambda: rig.state.height_m < 0.5, 10.0)
+    assert rig.state.v_down_m_s == pytest.approx(0.3, abs=0.05)
+    landed += rig.run_until(lambda: rig.ap.landed, 15.0)
+    assert 7.0 <= landed <= 7.8  # 1.5 m at 0.7, 1 m at 0.3, the detector 2 s
+    disarmed = rig.run_until(lambda: not rig.ap.armed, 5.0)
+    assert disarmed == pytest.approx(2.0, abs=0.1)  # COM_DISARM_LAND
 
 
 def test_disarms_without_takeoff_after_com_disarm_prflt() -> None:

@@ -40,7 +40,8 @@ PX4 (:class:`Px4`)
     frames 1 and 8 (others refused with a STATUSTEXT); COM_OF_LOSS_T then
     "Failsafe activated" and COM_OBL_RC_ACT (0: POSCTL, which without RC
     descends at MPC_LAND_SPEED, lands and disarms); NAV_TAKEOFF to
-    MIS_TAKEOFF_ALT (param7 is AMSL) then AUTO.LOITER; AUTO.LAND; disarm
+    MIS_TAKEOFF_ALT (param7 is AMSL) then AUTO.LOITER; AUTO.LAND (MPC_LAND_*:
+    interpolated between ALT1 and ALT2, MPC_LAND_CRWL below ALT3); disarm
     COM_DISARM_LAND after landing, COM_DISARM_PRFLT without take-off;
     SET_MESSAGE_INTERVAL refused for HEARTBEAT.
 
@@ -1696,8 +1697,11 @@ class Px4(Autopilot):
     HOME = (47.397742, 8.545594, 488.0)  # PX4's default (Zurich)
     AUTOPILOT_TYPE = mavlink.MAV_AUTOPILOT_PX4
     REFUSAL = TEMPORARILY_REJECTED
-    #: From 2.5 m, AUTO.LAND reports landed after 4.25 s (FIRMWARE-NOTES).
-    LAND_DETECT_S = 0.2
+    #: Touchdown to landed: LNDMC_TRIG_TIME (1 s) through the detector's
+    #: three stages once they hold, which at the crawl's touchdown takes a
+    #: while (PX4 SIH in tests/firmware: 1.7-2.6 s; landed to disarmed is
+    #: COM_DISARM_LAND).
+    LAND_DETECT_S = 2.0
     DEFAULT_RATES_HZ: ClassVar[Mapping[int, float | None]] = {
         mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
         mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
@@ -1723,6 +1727,11 @@ class Px4(Autopilot):
         "MPC_Z_VEL_MAX_DN": (1.0, _REAL32),
         "MPC_LAND_ALT1": (10.0, _REAL32),
         "MPC_LAND_ALT2": (5.0, _REAL32),
+        # The crawl: SIH measures the distance to the ground (its flights
+        # slow to 0.2-0.3 m/s for the last metre, FlightTaskAuto's
+        # _prepareLandSetpoints).
+        "MPC_LAND_ALT3": (1.0, _REAL32),
+        "MPC_LAND_CRWL": (0.3, _REAL32),
         "MAV_SYS_ID": (1.0, _INT32),
     }
 
@@ -2043,6 +2052,8 @@ class Px4(Autopilot):
                 fast_m_s=self.param("MPC_Z_VEL_MAX_DN"),
                 slow_below_m=self.param("MPC_LAND_ALT2"),
                 fast_above_m=self.param("MPC_LAND_ALT1"),
+                crawl_m_s=self.param("MPC_LAND_CRWL"),
+                crawl_below_m=self.param("MPC_LAND_ALT3"),
             )
             n, e, _ = self._hold_pos
             hold = self._hold(n, e, s.down_m)

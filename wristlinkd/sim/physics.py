@@ -379,16 +379,23 @@ class LandingProfile:
 
     ``fast_m_s`` above ``fast_above_m``, ``slow_m_s`` below ``slow_below_m``,
     interpolated linearly between (PX4's MPC_LAND_ALT1/ALT2; ArduCopter's
-    LAND_ALT_LOW has both heights equal).
+    LAND_ALT_LOW has both heights equal); ``crawl_m_s``, if given, below
+    ``crawl_below_m`` (PX4's MPC_LAND_CRWL below MPC_LAND_ALT3, which it
+    applies only with a distance to the ground measured: the simulator's
+    ground is flat and its height exact).
     """
 
     slow_m_s: float
     fast_m_s: float
     slow_below_m: float
     fast_above_m: float
+    crawl_m_s: float | None = None
+    crawl_below_m: float = 0.0
 
     def descent_rate_m_s(self, height_m: float) -> float:
         """Return the descent rate (down positive) at ``height_m``."""
+        if self.crawl_m_s is not None and height_m <= self.crawl_below_m:
+            return self.crawl_m_s
         if height_m <= self.slow_below_m:
             return self.slow_m_s
         if height_m >= self.fast_above_m:
