@@ -79,14 +79,16 @@ FIGURES = (
     ),
     Figure("envelope_settle_m", "... height minus hM 5 s after", "m", None),
     Figure("flip_height_loss_m", "flip from GUIDED at 7.5 m: height lost", "m", 1.2),
-    # PX4 SIH: 0.48-0.65 over eight flights from 7.5-9 m: about 1 m/s above
-    # 5 m (MPC_LAND_ALT1/ALT2), 0.6-0.7 below, and on the latest flights
-    # the crawl (MPC_LAND_CRWL, 0.2-0.3 m/s) for the last metre of its
-    # measured distance to the ground (MPC_LAND_ALT3), where its height
-    # estimate may be 0.3 m off. The simulated AUTO.LAND does the same.
-    Figure("land_descent_m_s", "land: mean descent rate to touchdown", "m/s", 0.15),
-    # PX4 SIH: 2.5, 4.4, 4.5 and 6.6 s over two runs (its height estimate
-    # on the ground moves the touchdown); compared on ArduCopter only.
+    # PX4 SIH (MPC_LAND_SPEED 0.7, MPC_LAND_CRWL 0.3, MPC_LAND_ALT1/2/3
+    # 10/5/1 m, read from the firmware): 0.48-0.65 over ten flights from
+    # 7.5-9 m: 1.0-1.1 m/s above 5 m, 0.45-0.7 below, 0.2-0.35 for the last
+    # metre (its height estimate reads up to 0.6 m on the ground). The
+    # simulated AUTO.LAND does the same at 0.64, hence the 0.2.
+    Figure("land_descent_m_s", "land: mean descent rate to touchdown", "m/s", 0.2),
+    # PX4 SIH: 2.5, 4.4, 4.5, 6.6, 4.7, 4.05, 4.75 and 4.05 s (its height
+    # estimate on the ground moves the touchdown; LNDMC_TRIG_TIME 1 s plus
+    # the thrust winding down, then COM_DISARM_LAND 2 s); the simulator's
+    # 4.8 is within 1.5 s of six of the eight: compared on ArduCopter only.
     Figure("land_disarm_s", "... touchdown to disarmed", "s", 1.5, 1, "ardupilot"),
     # Both land where they are; PX4 SIH's position estimate wanders (0.48-1.01
     # m reported on the firmware, 0.33 m on ArduCopter).
