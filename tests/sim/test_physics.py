@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -228,14 +229,7 @@ def test_takeoff_and_landing_profiles() -> None:
     assert down.descent_rate_m_s(7.5) == pytest.approx(0.85)
     assert down.descent_rate_m_s(20.0) == 1.0
     assert down.descent_rate_m_s(0.5) == 0.7  # no crawl unless asked for
-    crawl = LandingProfile(
-        slow_m_s=0.7,
-        fast_m_s=1.0,
-        slow_below_m=5.0,
-        fast_above_m=10.0,
-        crawl_m_s=0.3,
-        crawl_below_m=1.0,
-    )
+    crawl = dataclasses.replace(down, crawl_m_s=0.3, crawl_below_m=1.0)
     assert crawl.descent_rate_m_s(1.01) == 0.7
     assert crawl.descent_rate_m_s(1.0) == 0.3
     assert crawl.descent_rate_m_s(0.2) == 0.3
