@@ -54,7 +54,9 @@ FIGURES = (
     ),
     Figure("ready_s", "ready (armable) after the first heartbeat", "s", 4.0, 1),
     Figure("ground_drift_m", "height drift on the ground, ready to arming", "m", 0.6),
-    Figure("home_drift_m", "home altitude drift before arming (observer)", "m", None),
+    Figure(
+        "home_drift_m", "home altitude drift before arming (HOME_POSITION)", "m", None
+    ),
     Figure("takeoff_s", "take-off 2.5 m: command to TakeoffCompleted", "s", 3.0, 1),
     Figure("takeoff_height_m", "take-off 2.5 m: height when completed", "m", 0.4),
     Figure("takeoff_climb_m_s", "take-off: fastest climb", "m/s", 0.3),
@@ -86,19 +88,16 @@ FIGURES = (
     ),
     Figure("envelope_settle_m", "... height minus hM 5 s after", "m", None),
     Figure("flip_height_loss_m", "flip from GUIDED at 7.5 m: height lost", "m", 1.2),
-    # PX4 SIH: 0.48-0.64 over six flights (0.5-0.6 m/s below 5 m, a 0.3 m/s
-    # crawl near the ground on some flights, none on others); the simulated
-    # AUTO.LAND descends at 0.7 below MPC_LAND_ALT2 throughout: not yet
-    # recalibrated, so compared on ArduCopter only.
-    Figure(
-        "land_descent_m_s",
-        "land: mean descent rate to touchdown",
-        "m/s",
-        0.15,
-        only="ardupilot",
-    ),
-    # PX4 SIH: 2.5, 4.4, 4.5 and 6.6 s over two runs (its height estimate
-    # on the ground moves the touchdown); compared on ArduCopter only.
+    # PX4 SIH (MPC_LAND_SPEED 0.7, MPC_LAND_CRWL 0.3, MPC_LAND_ALT1/2/3
+    # 10/5/1 m, read from the firmware): 0.48-0.65 over ten flights from
+    # 7.5-9 m: 1.0-1.1 m/s above 5 m, 0.45-0.7 below, 0.2-0.35 for the last
+    # metre (its height estimate reads up to 0.6 m on the ground). The
+    # simulated AUTO.LAND does the same at 0.64, hence the 0.2.
+    Figure("land_descent_m_s", "land: mean descent rate to touchdown", "m/s", 0.2),
+    # PX4 SIH: 2.5, 4.4, 4.5, 6.6, 4.7, 4.05, 4.75 and 4.05 s (its height
+    # estimate on the ground moves the touchdown; LNDMC_TRIG_TIME 1 s plus
+    # the thrust winding down, then COM_DISARM_LAND 2 s); the simulator's
+    # 4.8 is within 1.5 s of six of the eight: compared on ArduCopter only.
     Figure("land_disarm_s", "... touchdown to disarmed", "s", 1.5, 1, "ardupilot"),
     # Both land where they are; PX4 SIH's position estimate wanders (0.48-1.01
     # m reported on the firmware, 0.33 m on ArduCopter).
@@ -162,8 +161,10 @@ def figures(rec: Recording) -> dict[str, float | None]:
     out["ready_s"] = rec.ready_wall_s - rec.heartbeat_s
     ground = [s.height_m for s in rec.between("ready", "takeoff")]
     out["ground_drift_m"] = max(ground) - min(ground) if ground else None
-    homes = [a for t, a in rec.homes_amsl_m if t < m["takeoff"]]
-    out["home_drift_m"] = max(homes) - min(homes) if len(homes) > 1 else None
+    # The link's HOME_POSITIONs (on the .tlog's clock) until the take-off
+    # command, which arms.
+    homes = [a for t, a in rec.homes_amsl_m if t < rec.unix_marks["takeoff"]]
+    out["home_drift_m"] = max(homes) - min(homes) if homes else None
     out["takeoff_s"] = m["takeoff-done"] - m["takeoff"]
     out["takeoff_height_m"] = rec.at(m["takeoff-done"]).height_m
     out["takeoff_climb_m_s"] = max(
