@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import functools
+
 import pytest
 
+from tests.support.results import stream_result
 from wristlinkd.core.errors import UsageError
 from wristlinkd.core.false_commands import (
     IN_GESTURE_RECORDINGS,
@@ -15,26 +18,9 @@ from wristlinkd.core.false_commands import (
 )
 from wristlinkd.core.machine import Phase
 from wristlinkd.core.machine_types import Gesture, State
-from wristlinkd.core.recogniser import Detection
-from wristlinkd.core.recording import GestureEvent
-from wristlinkd.core.scoring import StreamResult
 
-
-def _result(
-    events: list[tuple[float, float, str]],
-    detections: list[tuple[str, float]],
-    source: str = "geotec",
-    duration_s: float = 60.0,
-) -> StreamResult:
-    return StreamResult(
-        name="r",
-        source=source,
-        subject="1",
-        events=tuple(GestureEvent(a, b, label) for a, b, label in events),
-        detections=tuple(Detection(label, 0.9, t) for label, t in detections),
-        duration_s=duration_s,
-        motion_end_ms=tuple(b for _, b, _ in events),
-    )
+#: A result of one recording, from geotec unless ``source=`` says otherwise.
+_result = functools.partial(stream_result, source="geotec")
 
 
 @pytest.mark.parametrize("state", RESTING_STATES)

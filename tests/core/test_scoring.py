@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
+from tests.support.results import stream_result
 from wristlinkd.core.errors import DatasetError
 from wristlinkd.core.forearm import Person, generate_negative, generate_session
 from wristlinkd.core.recogniser import Detection
@@ -12,28 +15,13 @@ from wristlinkd.core.recording import GestureEvent, Recording
 from wristlinkd.core.scoring import (
     CLASSES,
     NONE,
-    StreamResult,
     evaluate_results,
     motion_end_ms,
     stream,
 )
 
-
-def _result(
-    events: list[tuple[float, float, str]],
-    detections: list[tuple[str, float]],
-    source: str = "grwd",
-    duration_s: float = 60.0,
-) -> StreamResult:
-    return StreamResult(
-        name="r",
-        source=source,
-        subject="1",
-        events=tuple(GestureEvent(a, b, label) for a, b, label in events),
-        detections=tuple(Detection(label, 0.9, t) for label, t in detections),
-        duration_s=duration_s,
-        motion_end_ms=tuple(b for _, b, _ in events),
-    )
+#: A result of one recording, from grwd unless ``source=`` says otherwise.
+_result = functools.partial(stream_result, source="grwd")
 
 
 def test_first_detection_is_the_prediction_and_the_rest_false_positives() -> None:
