@@ -59,10 +59,10 @@ from wristlinkd.adapters.apps.sensorlogger import ROUTE, SensorLoggerDecoder
 from wristlinkd.adapters.apps.sensorserver import SensorServerClient, connect_url
 from wristlinkd.adapters.watch_http import WatchHttpServer
 from wristlinkd.core.errors import PacketError, PacketErrorCode
-from wristlinkd.core.forearm import Person
 from wristlinkd.core.fusion import WatchFusion
 from wristlinkd.core.inbox import AppNotice, WatchControl
 from wristlinkd.core.signals import GRAVITY_M_S2, ImuSample
+from wristlinkd.learning.forearm import Person
 from wristlinkd.scenario.motion import WatchMotion
 
 
@@ -176,7 +176,7 @@ def test_the_default_recogniser_through_sensorserver(period_us: int) -> None:
     5 Hz; the stream check still asks for 20000 us).
     """
     from tests.support.apps import android_events
-    from wristlinkd.datasets.models import load_recogniser
+    from wristlinkd.adapters.model_files import load_recogniser
 
     m = WatchMotion(np.random.default_rng(7), Person(), 200.0)
     samples = m.still(1.5)

@@ -25,7 +25,7 @@ import pytest
 from tests.browser.cdp import Browser, chromium, launch
 from tests.support.daemon import DaemonProcess, daemon_config, start_daemon
 from tests.support.sim import start_sim
-from wristlinkd.core.forearm import Person
+from wristlinkd.learning.forearm import Person
 from wristlinkd.scenario.motion import personal_model
 
 ROOT = Path(__file__).resolve().parents[2]

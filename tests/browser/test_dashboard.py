@@ -14,7 +14,7 @@ from tests.browser.conftest import docs_screenshot
 from tests.browser.sensors import INSTRUMENT_VIBRATE, emulate_sensors, play
 from tests.conftest import WAIT_S
 from tests.support.daemon import TOKEN, DaemonProcess
-from wristlinkd.core.forearm import Person
+from wristlinkd.learning.forearm import Person
 from wristlinkd.scenario.motion import WatchMotion
 
 RATE_HZ = 50.0

@@ -11,9 +11,9 @@ import pytest
 
 from wristlinkd.cli import main
 from wristlinkd.core.errors import ExitCode
-from wristlinkd.core.forearm import Person, generate_session
-from wristlinkd.core.methods import SPOTTER_THRESHOLD
 from wristlinkd.core.recording import format_recording
+from wristlinkd.learning.forearm import Person, generate_session
+from wristlinkd.learning.methods import SPOTTER_THRESHOLD
 
 
 def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:

@@ -13,9 +13,9 @@ import pytest
 
 from tests.conftest import WAIT_S
 from wristlinkd.adapters.watch_client import stream
-from wristlinkd.core.forearm import Person, generate_negative
 from wristlinkd.core.protocol import Haptic, StateReport
 from wristlinkd.core.recording import parse_recording
+from wristlinkd.learning.forearm import Person, generate_negative
 
 TOKEN = "a-test-pairing-token"
 

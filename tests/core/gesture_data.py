@@ -6,13 +6,13 @@ from functools import cache
 
 import numpy as np
 
-from wristlinkd.core.forearm import (
+from wristlinkd.core.recording import Recording
+from wristlinkd.learning.forearm import (
     NEGATIVE_KINDS,
     generate_gestures,
     generate_negative,
     random_person,
 )
-from wristlinkd.core.recording import Recording
 
 
 @cache

@@ -32,7 +32,7 @@ from wristlinkd.core.spotter import (
     tilt_signals,
     window_features,
 )
-from wristlinkd.core.spotter_training import (
+from wristlinkd.learning.spotter_training import (
     SpotterSettings,
     recording_arrays,
     train_spotter,

@@ -20,12 +20,12 @@ from tests.datasets.files import (
     write_geotec,
     write_ts,
 )
-from wristlinkd.core.crossval import fold_tests
-from wristlinkd.core.forearm import Person, generate_negative, generate_session
 from wristlinkd.core.recording import Recording
 from wristlinkd.datasets.basicmotions import read_basicmotions
 from wristlinkd.datasets.geotec import read_geotec
 from wristlinkd.datasets.grwd import read_grwd
+from wristlinkd.learning.crossval import fold_tests
+from wristlinkd.learning.forearm import Person, generate_negative, generate_session
 
 K = 3
 GRWD_SUBJECTS = (0, 1, 2, 3, 4, 9)

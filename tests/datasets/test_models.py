@@ -9,18 +9,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from wristlinkd.adapters.model_files import (
+    load_recogniser,
+    read_model,
+    starter_model,
+    starter_name,
+)
 from wristlinkd.cli import main
 from wristlinkd.core.errors import ModelError
 from wristlinkd.core.matcher import TemplateRecogniser
 from wristlinkd.core.recogniser import Detection
 from wristlinkd.core.spotter import Spotter
 from wristlinkd.core.templates import MAX_MODEL_BYTES, TemplateSet
-from wristlinkd.datasets.models import (
-    load_recogniser,
-    read_model,
-    starter_model,
-    starter_name,
-)
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scripts" / "build-starter-models"
@@ -71,7 +71,7 @@ def test_a_method_without_a_starter(monkeypatch: pytest.MonkeyPatch) -> None:
 
     monkeypatch.setattr(methods, "_METHODS", dict(methods._METHODS))
     paper = methods.resolve("paper")
-    methods.register(methods.Method("nostarter", "test", paper.train, paper.load))
+    methods.register(methods.Method("nostarter", "test", paper.load))
     with pytest.raises(ModelError, match="train one"):
         starter_model("nostarter")
 
@@ -105,8 +105,8 @@ def test_the_spotter_starter_runs_in_the_daemons_session_at_100_hz() -> None:
     """The shipped spotter in a Runner, fed a generated 100 Hz watch one frame at
     a time: it spots the gestures, the status shows its probabilities against
     its threshold, and a watch change resets it."""
-    from wristlinkd.core.forearm import Person, generate_session
     from wristlinkd.core.runner import Runner, RunnerSettings
+    from wristlinkd.learning.forearm import Person, generate_session
 
     spotter = load_recogniser("spotter", None)
     assert isinstance(spotter, Spotter)

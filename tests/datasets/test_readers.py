@@ -15,7 +15,6 @@ from tests.datasets.files import (
     write_geotec,
 )
 from wristlinkd.core.errors import DatasetError
-from wristlinkd.core.forearm import Person, generate_negative, generate_session
 from wristlinkd.core.recording import (
     GestureEvent,
     Recording,
@@ -27,6 +26,7 @@ from wristlinkd.datasets.geotec import read_geotec
 from wristlinkd.datasets.grwd import read_grwd
 from wristlinkd.datasets.recordings import complete, read_recording
 from wristlinkd.datasets.selection import parse_subjects
+from wristlinkd.learning.forearm import Person, generate_negative, generate_session
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from wristlinkd.core.forearm import Person
+from wristlinkd.learning.forearm import Person
 from wristlinkd.scenario.motion import personal_model
 
 

@@ -57,7 +57,7 @@ from tests.support.apps import (
 from tests.support.daemon import TOKEN, DaemonProcess, daemon_config, start_daemon
 from tests.support.sim import SimProcess, free_udp_port, start_sim
 from wristlinkd.adapters.apps.sensorlogger import ROUTE
-from wristlinkd.core.forearm import Person
+from wristlinkd.learning.forearm import Person
 from wristlinkd.scenario.motion import WatchMotion
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]

@@ -18,8 +18,8 @@ from pymavlink import mavutil
 from tests.conftest import WAIT_S
 from tests.support.daemon import TOKEN, DaemonError, daemon_config, start_daemon
 from tests.support.sim import start_sim
-from wristlinkd.core.forearm import Person
 from wristlinkd.core.recording import parse_recording
+from wristlinkd.learning.forearm import Person
 from wristlinkd.scenario.motion import WatchMotion
 from wristlinkd.scenario.pilot import ScriptedPilot
 

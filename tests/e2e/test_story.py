@@ -11,7 +11,7 @@ import pytest
 
 from tests.support.daemon import TOKEN, daemon_config, start_daemon
 from tests.support.sim import start_sim
-from wristlinkd.core.forearm import Person
+from wristlinkd.learning.forearm import Person
 from wristlinkd.scenario.motion import WatchMotion
 from wristlinkd.scenario.pilot import ScriptedPilot
 from wristlinkd.scenario.story import Story

@@ -25,7 +25,7 @@ import numpy as np
 
 from tests.support.daemon import TOKEN, daemon_config
 from tests.support.firmware import Observer, run_sitl
-from wristlinkd.core.forearm import Person
+from wristlinkd.learning.forearm import Person
 from wristlinkd.scenario.motion import WatchMotion, personal_model
 from wristlinkd.scenario.pilot import ScriptedPilot
 from wristlinkd.scenario.processes import start_daemon

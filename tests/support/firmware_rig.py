@@ -38,7 +38,7 @@ from pymavlink.dialects.v20 import ardupilotmega as dialect
 from tests.support.firmware import Sitl, run_sitl
 from wristlinkd.adapters.vehicle.autopilots import FlightMode
 from wristlinkd.adapters.vehicle.base import Autopilot
-from wristlinkd.core.forearm import Person
+from wristlinkd.learning.forearm import Person
 from wristlinkd.scenario.motion import WatchMotion, personal_model
 from wristlinkd.scenario.pilot import ScriptedPilot
 from wristlinkd.scenario.rig import (

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from wristlinkd.core.recogniser import Detection
 from wristlinkd.core.recording import GestureEvent
-from wristlinkd.core.scoring import StreamResult
+from wristlinkd.learning.scoring import StreamResult
 
 __all__ = ["stream_result"]
 

@@ -65,8 +65,8 @@ import numpy as np
 
 from wristlinkd.bench import BenchUnavailable
 from wristlinkd.bench.stages import breakdown
-from wristlinkd.core.forearm import Person
 from wristlinkd.core.protocol import Haptic
+from wristlinkd.learning.forearm import Person
 from wristlinkd.scenario.latency import (
     LatencyRecords,
     LoopbackMavlink,

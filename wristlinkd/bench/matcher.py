@@ -39,20 +39,20 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from wristlinkd.core.forearm import GESTURE_LABELS, Person, generate_session
+from wristlinkd.adapters.model_files import read_model, starter_model
 from wristlinkd.core.matcher import (
     STD_FLOOR,
     Matcher,
     TemplateRecogniser,
     normalise_templates,
 )
-from wristlinkd.core.methods import resolve
 from wristlinkd.core.recording import Recording
 from wristlinkd.core.resample import resample, signal_matrix
 from wristlinkd.core.signals import Signal
 from wristlinkd.core.spotter import Spotter, SpotterModel, batch_probabilities
 from wristlinkd.core.templates import TemplateSet, read_model_header
-from wristlinkd.datasets.models import read_model, starter_model
+from wristlinkd.learning.forearm import GESTURE_LABELS, Person, generate_session
+from wristlinkd.learning.methods import resolve
 
 __all__ = ["HELP", "add_arguments", "render", "run"]
 

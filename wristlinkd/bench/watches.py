@@ -44,7 +44,7 @@ from wristlinkd.bench.latency import (
     idle_cpu_ms_per_s,
     proc_usage,
 )
-from wristlinkd.core.forearm import Person
+from wristlinkd.learning.forearm import Person
 from wristlinkd.scenario.latency import LatencyRecords, exact_quantile_ms
 from wristlinkd.scenario.motion import WatchMotion, personal_model
 from wristlinkd.scenario.pilot import ScriptedPilot

@@ -11,8 +11,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from wristlinkd.core.errors import DatasetError
-from wristlinkd.core.methods import Progress, no_progress
 from wristlinkd.core.recording import Recording
+from wristlinkd.learning.methods import Progress, no_progress
 
 __all__ = [
     "DATASETS",
@@ -191,7 +191,7 @@ def generated(
     ``source`` ``generated-negative`` (hard negatives, like GRWD's other
     gestures), the rest ``generated-motion``.
     """
-    from wristlinkd.core.forearm import (
+    from wristlinkd.learning.forearm import (
         DELIBERATE_KINDS,
         NEGATIVE_KINDS,
         generate_gestures,

@@ -18,9 +18,9 @@ from wristlinkd.commands._gestures import (
 from wristlinkd.core.errors import DatasetError, ExitCode, ModelError
 
 if TYPE_CHECKING:
-    from wristlinkd.core.methods import Progress
     from wristlinkd.core.recording import Recording
-    from wristlinkd.core.scoring import Evaluation, StreamResult
+    from wristlinkd.learning.methods import Progress
+    from wristlinkd.learning.scoring import Evaluation, StreamResult
 
 HELP = "stream recordings through the online recogniser and score it"
 DESCRIPTION = """\
@@ -296,7 +296,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _dtw(args: argparse.Namespace, data: Data, progress: Progress) -> int:
-    from wristlinkd.datasets.dtw_baseline import cross_validate_dtw
+    from wristlinkd.learning.dtw_baseline import cross_validate_dtw
 
     if args.cv_subjects < 2:
         return fail(
@@ -340,10 +340,11 @@ def _stream(
 ) -> tuple[dict[str, object], str, _PlotArgs, _Sweep]:
     import numpy as np
 
-    from wristlinkd.core import crossval, methods
-    from wristlinkd.core.false_commands import unintended_state_changes
-    from wristlinkd.core.scoring import evaluate_results, stream
-    from wristlinkd.datasets.models import read_model, starter_model
+    from wristlinkd.adapters.model_files import read_model, starter_model
+    from wristlinkd.core import methods
+    from wristlinkd.learning import crossval
+    from wristlinkd.learning.false_commands import unintended_state_changes
+    from wristlinkd.learning.scoring import evaluate_results, stream
 
     method = methods.resolve(args.method).name
     rng = np.random.default_rng(args.seed)

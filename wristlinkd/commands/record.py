@@ -14,8 +14,8 @@ from wristlinkd.core.errors import ConfigError, ExitCode, UsageError
 
 if TYPE_CHECKING:
     from wristlinkd.adapters.watch_ws import WatchWebSocketServer
-    from wristlinkd.core.guided import Prompt, SessionPlan
     from wristlinkd.core.inbox import SamplesReceived, WatchControl
+    from wristlinkd.learning.guided import Prompt, SessionPlan
 
 HELP = "record your own gestures from a live watch, guided"
 DESCRIPTION = """\
@@ -87,7 +87,7 @@ class _Sink:
 def run(args: argparse.Namespace) -> int:
     """Run the guided session until every repetition is recorded."""
     from wristlinkd.core.endpoints import parse_host_port
-    from wristlinkd.core.guided import SessionPlan
+    from wristlinkd.learning.guided import SessionPlan
 
     try:
         config = load_config(args.config)
@@ -115,8 +115,12 @@ def _generated(plan: SessionPlan, args: argparse.Namespace) -> int:
     """Write a generated session (for replay, demos and trying things out)."""
     import numpy as np
 
-    from wristlinkd.core.forearm import GESTURE_LABELS, generate_session, random_person
     from wristlinkd.core.recording import format_recording
+    from wristlinkd.learning.forearm import (
+        GESTURE_LABELS,
+        generate_session,
+        random_person,
+    )
 
     labels = [
         "circle_cw" if plan.label_of(i) == "circle" else plan.label_of(i)
@@ -149,7 +153,7 @@ def _generated(plan: SessionPlan, args: argparse.Namespace) -> int:
 
 def _haptic_for(prompt: Prompt) -> tuple[float, float] | None:
     """Return (level, duration_s) of the buzz for a prompt, if any."""
-    from wristlinkd.core.guided import PromptKind
+    from wristlinkd.learning.guided import PromptKind
 
     if prompt.kind is PromptKind.READY:
         return 0.4, 0.08
@@ -210,9 +214,9 @@ async def _session(
     args: argparse.Namespace,
 ) -> int:
     from wristlinkd.core.fusion import WatchFusion
-    from wristlinkd.core.guided import GuidedSession
     from wristlinkd.core.protocol import Haptic, StateReport
     from wristlinkd.core.recording import format_event, format_header, format_row
+    from wristlinkd.learning.guided import GuidedSession
 
     loop = asyncio.get_running_loop()
     meta = {

@@ -35,7 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Compute and print the statistics."""
-    from wristlinkd.core.motion_statistics import motion_statistics
+    from wristlinkd.learning.motion_statistics import motion_statistics
 
     try:
         with progress_bar("reading") as progress:

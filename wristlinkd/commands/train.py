@@ -81,8 +81,8 @@ def run(args: argparse.Namespace) -> int:
     """Train (or adapt) and write the model file."""
     import numpy as np
 
-    from wristlinkd.core import methods
-    from wristlinkd.datasets.models import read_model, starter_model
+    from wristlinkd.adapters.model_files import read_model, starter_model
+    from wristlinkd.learning import methods
 
     try:
         options = parse_options(args.option)

@@ -19,10 +19,10 @@ import ssl
 from collections.abc import Callable
 from pathlib import Path
 
+from wristlinkd.adapters.model_files import load_recogniser, read_model
 from wristlinkd.adapters.vehicle.base import SigningKeyError, read_signing_key
 from wristlinkd.config import Config
 from wristlinkd.core.errors import ConfigIssue, ModelError
-from wristlinkd.datasets.models import load_recogniser, read_model
 
 __all__ = ["resource_issues"]
 

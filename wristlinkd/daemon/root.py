@@ -36,6 +36,7 @@ from wristlinkd.adapters.apps.sensorlogger import (
     SensorLoggerDecoder,
 )
 from wristlinkd.adapters.apps.sensorserver import SensorServerClient
+from wristlinkd.adapters.model_files import load_recogniser, read_model
 from wristlinkd.adapters.status_http import StatusServer, guess_type
 from wristlinkd.adapters.systemd import (
     Notifier,
@@ -97,7 +98,6 @@ from wristlinkd.daemon.loop import Clock, ControlLoop, Inbox
 from wristlinkd.daemon.metrics import Metrics
 from wristlinkd.daemon.recorder import SessionRecorder
 from wristlinkd.daemon.trace import SignalTrace
-from wristlinkd.datasets.models import load_recogniser, read_model
 
 __all__ = ["Bound", "DaemonOptions", "run_daemon"]
 

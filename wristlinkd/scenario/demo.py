@@ -24,8 +24,8 @@ from rich.console import Console
 
 from wristlinkd.config import Config, parse_config
 from wristlinkd.core.errors import ExitCode
-from wristlinkd.core.forearm import Person
 from wristlinkd.daemon.root import Bound, DaemonOptions, run_daemon
+from wristlinkd.learning.forearm import Person
 from wristlinkd.scenario.motion import WatchMotion, personal_model
 from wristlinkd.scenario.pilot import PilotError, ScriptedPilot
 from wristlinkd.scenario.plot import plot_flight

@@ -1,6 +1,6 @@
 """A watch's continuous motion for scripted pilots: still, gestures, tilts.
 
-Gestures come from the project's forearm model (:mod:`wristlinkd.core.forearm`,
+Gestures come from the project's forearm model (:mod:`wristlinkd.learning.forearm`,
 generated data only); still periods and teleoperation tilts are synthesised
 here around the same person's rest pose, so the stream is continuous: the
 watch never jumps between segments. All randomness comes from the generator
@@ -20,20 +20,20 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from wristlinkd.core.forearm import (
-    GESTURE_LABELS,
-    Person,
-    generate_session,
-    min_jerk,
-    random_person,
-)
-from wristlinkd.core.methods import TrainingData, train_model
 from wristlinkd.core.rotation import (
     gravity_in_watch,
     matrices_from_euler,
     quaternions_from_matrices,
 )
 from wristlinkd.core.signals import ImuSample
+from wristlinkd.learning.forearm import (
+    GESTURE_LABELS,
+    Person,
+    generate_session,
+    min_jerk,
+    random_person,
+)
+from wristlinkd.learning.methods import TrainingData, train_model
 
 __all__ = ["WatchMotion", "personal_model"]
 

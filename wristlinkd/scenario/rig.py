@@ -50,10 +50,10 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from wristlinkd.config import parse_config
-from wristlinkd.core.forearm import Person
 from wristlinkd.core.recogniser import Recogniser
 from wristlinkd.core.runner import Runner, RunnerSettings
 from wristlinkd.daemon.root import Bound, DaemonOptions, run_daemon
+from wristlinkd.learning.forearm import Person
 from wristlinkd.scenario.bugs import Bugs
 from wristlinkd.scenario.motion import WatchMotion, personal_model
 from wristlinkd.scenario.pilot import PilotError, ScriptedPilot

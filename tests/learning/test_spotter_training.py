@@ -13,7 +13,7 @@ from wristlinkd.core.errors import DatasetError, ModelError, UsageError
 from wristlinkd.core.recording import GestureEvent, Recording
 from wristlinkd.core.signals import GRAVITY_M_S2
 from wristlinkd.core.spotter import SpotterModel
-from wristlinkd.core.spotter_training import (
+from wristlinkd.learning.spotter_training import (
     SpotterSettings,
     _augment,
     _Stream,

@@ -7,7 +7,7 @@ import math
 import pytest
 
 from wristlinkd.core.errors import UsageError
-from wristlinkd.core.guided import GuidedSession, PromptKind, SessionPlan
+from wristlinkd.learning.guided import GuidedSession, PromptKind, SessionPlan
 
 PLAN = SessionPlan(
     labels=("up", "down"),

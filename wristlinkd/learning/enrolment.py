@@ -7,10 +7,10 @@ edge owns the watch, the clock and the thread the adaptation runs on.
 * :func:`personalise` is the personalisation API: a base model (the
   starter, or a cross-user model) and one person's labelled repetitions in,
   the personalised model file out (any method that can adapt,
-  :func:`wristlinkd.core.methods.adapt_model`). It takes seconds: the edge
+  :func:`wristlinkd.learning.methods.adapt_model`). It takes seconds: the edge
   runs it off the control loop.
 * :class:`Enrolment` is one first-run session, "three of each, a check,
-  done": a guided collection (:class:`~wristlinkd.core.guided.GuidedSession`:
+  done": a guided collection (:class:`~wristlinkd.learning.guided.GuidedSession`:
   ready, go, rest per repetition, gestures interleaved), then
   :attr:`Stage.ADAPTING` (the edge calls :func:`personalise` with
   :meth:`Enrolment.training_data` and hands the result back with
@@ -38,12 +38,12 @@ from enum import StrEnum
 import numpy as np
 
 from wristlinkd.core.errors import DatasetError, UsageError
-from wristlinkd.core.guided import GuidedSession, Prompt, PromptKind, SessionPlan
-from wristlinkd.core.methods import TrainedModel, TrainingData, adapt_model
 from wristlinkd.core.recogniser import Detection, Recogniser
 from wristlinkd.core.recording import COLUMNS, GestureEvent, Recording
-from wristlinkd.core.scoring import CLASS_OF, StreamResult, assign_detections
 from wristlinkd.core.signals import SignalFrame
+from wristlinkd.learning.guided import GuidedSession, Prompt, PromptKind, SessionPlan
+from wristlinkd.learning.methods import TrainedModel, TrainingData, adapt_model
+from wristlinkd.learning.scoring import CLASS_OF, StreamResult, assign_detections
 
 __all__ = [
     "CheckResult",

@@ -1,11 +1,11 @@
 """Summary statistics of arm motion: how a data set's gestures and other motion move.
 
 ``wristlinkd stats`` prints these for any recordings (a data set, your own,
-or the generated people), so the generator (:mod:`wristlinkd.core.forearm`)
+or the generated people), so the generator (:mod:`wristlinkd.learning.forearm`)
 can be checked against real people by summary statistics instead of by
 their recordings. Everything is measured on the spotter's own input (the
 gravity-aligned channels at 50 Hz, :func:`wristlinkd.core.spotter.tilt_signals`)
-and its own gesture extent (:func:`wristlinkd.core.spotter_training.gesture_extent`:
+and its own gesture extent (:func:`wristlinkd.learning.spotter_training.gesture_extent`:
 the main bout of ``|gyro|`` above 0.6 rad/s inside the event):
 
 * per gesture label: the bout's duration (s), its peak angular rate
@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 
 from wristlinkd.core.recording import Recording
 from wristlinkd.core.spotter import resample_streams, tilt_signals
-from wristlinkd.core.spotter_training import (
+from wristlinkd.learning.spotter_training import (
     SpotterSettings,
     gesture_extent,
     recording_arrays,

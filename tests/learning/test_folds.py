@@ -7,14 +7,14 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from wristlinkd.core.errors import DatasetError, UsageError
-from wristlinkd.core.folds import (
+from wristlinkd.core.recording import GestureEvent, Recording
+from wristlinkd.learning.folds import (
     fold_of,
     person_key,
     person_of,
     persons,
     training_folds,
 )
-from wristlinkd.core.recording import GestureEvent, Recording
 
 _EMPTY = np.zeros((0, 20))
 

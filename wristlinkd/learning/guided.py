@@ -15,7 +15,7 @@ for each repetition ``ready`` (a short buzz and the gesture's name, for
 the ``go`` window, in watch time: the arrival-to-watch-time offset is taken
 from the latest sample, so the label lines up with the samples even though
 the watch's clock has its own zero. Training finds the gesture inside the
-window (:mod:`wristlinkd.core.training`), so the window may be generous.
+window (:mod:`wristlinkd.learning.training`), so the window may be generous.
 """
 
 from __future__ import annotations

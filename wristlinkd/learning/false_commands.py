@@ -49,8 +49,8 @@ from wristlinkd.core.machine import Machine, MachineSettings
 from wristlinkd.core.machine_types import Gesture, State
 from wristlinkd.core.recogniser import Detection
 from wristlinkd.core.runner import DEFAULT_GESTURE_MAP
-from wristlinkd.core.scoring import CLASS_OF, StreamResult, assign_detections
 from wristlinkd.core.telemetry import VehicleTelemetry
+from wristlinkd.learning.scoring import CLASS_OF, StreamResult, assign_detections
 
 __all__ = [
     "IN_GESTURE_RECORDINGS",
@@ -224,7 +224,7 @@ def unintended_state_changes(
     """Hand every recording's false commands to the machine in each resting state.
 
     Args:
-        results: streamed recordings (:func:`wristlinkd.core.scoring.stream`).
+        results: streamed recordings (:func:`wristlinkd.learning.scoring.stream`).
         class_of: label -> class, to tell a correct prediction.
         settings: name -> machine settings to measure with (by default: the
             default settings and flips enabled).

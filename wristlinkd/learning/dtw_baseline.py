@@ -3,7 +3,7 @@
 Not a recogniser (it does no spotting, so it has no false positives to
 count): each gesture recording is cut to one epoch, the ``N``-sample window
 of most motion energy at the template rate (the same extraction training
-uses, :func:`wristlinkd.core.training.collect_epochs`), every signal
+uses, :func:`wristlinkd.learning.training.collect_epochs`), every signal
 z-normalised within the epoch, and classified as its nearest training epoch
 under multivariate DTW (Euclidean local cost, dtw-python's default
 ``symmetric2`` steps, a Sakoe-Chiba band of ``N / 5``). A Keogh lower bound
@@ -20,12 +20,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from wristlinkd.core.crossval import fold_of
-from wristlinkd.core.methods import Progress, no_progress
 from wristlinkd.core.recording import Recording
-from wristlinkd.core.scoring import CLASS_OF, CLASSES, render_matrix
 from wristlinkd.core.signals import Signal
-from wristlinkd.core.training import TrainParams, collect_epochs
+from wristlinkd.learning.crossval import fold_of
+from wristlinkd.learning.methods import Progress, no_progress
+from wristlinkd.learning.scoring import CLASS_OF, CLASSES, render_matrix
+from wristlinkd.learning.training import TrainParams, collect_epochs
 
 __all__ = ["DtwResult", "cross_validate_dtw", "precut"]
 

@@ -6,22 +6,18 @@ import numpy as np
 import pytest
 
 from tests.core import gesture_data
-from wristlinkd.core.crossval import (
+from wristlinkd.core.errors import DatasetError
+from wristlinkd.core.methods import load_recogniser
+from wristlinkd.core.recording import Recording
+from wristlinkd.learning.crossval import (
     CrossValidation,
     cross_validate,
     fold_tests,
     personalise,
     sweep_thresholds,
 )
-from wristlinkd.core.errors import DatasetError
-from wristlinkd.core.methods import (
-    TrainingData,
-    load_recogniser,
-    train_model,
-    with_threshold,
-)
-from wristlinkd.core.recording import Recording
-from wristlinkd.core.scoring import evaluate_results, stream
+from wristlinkd.learning.methods import TrainingData, train_model, with_threshold
+from wristlinkd.learning.scoring import evaluate_results, stream
 
 PaperCV = tuple[list[Recording], list[Recording], CrossValidation]
 

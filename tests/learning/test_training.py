@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from wristlinkd.core.errors import DatasetError, UsageError
-from wristlinkd.core.forearm import Person, generate_session
 from wristlinkd.core.recording import COLUMNS, GestureEvent, Recording
 from wristlinkd.core.signals import PAPER_SIGNALS, Signal
-from wristlinkd.core.training import (
+from wristlinkd.learning.forearm import Person, generate_session
+from wristlinkd.learning.training import (
     PAPER,
     EpochSet,
     TrainParams,

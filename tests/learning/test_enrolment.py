@@ -9,7 +9,13 @@ from collections.abc import Callable, Iterator
 import numpy as np
 import pytest
 
-from wristlinkd.core.enrolment import (
+from wristlinkd.adapters.model_files import starter_model
+from wristlinkd.core.errors import DatasetError, UsageError
+from wristlinkd.core.methods import load_recogniser
+from wristlinkd.core.recogniser import Detection
+from wristlinkd.core.recording import GestureEvent, Recording
+from wristlinkd.core.signals import SignalFrame
+from wristlinkd.learning.enrolment import (
     ConfirmedGestures,
     Enrolment,
     EnrolmentPlan,
@@ -17,15 +23,9 @@ from wristlinkd.core.enrolment import (
     frames_recording,
     personalise,
 )
-from wristlinkd.core.errors import DatasetError, UsageError
-from wristlinkd.core.forearm import Person, generate_negative, generate_session
-from wristlinkd.core.guided import Prompt, PromptKind, SessionPlan
-from wristlinkd.core.methods import load_recogniser
-from wristlinkd.core.recogniser import Detection
-from wristlinkd.core.recording import GestureEvent, Recording
-from wristlinkd.core.scoring import stream
-from wristlinkd.core.signals import SignalFrame
-from wristlinkd.datasets.models import starter_model
+from wristlinkd.learning.forearm import Person, generate_negative, generate_session
+from wristlinkd.learning.guided import Prompt, PromptKind, SessionPlan
+from wristlinkd.learning.scoring import stream
 
 PACE = SessionPlan(lead_in_s=1.0, ready_s=0.4, window_s=2.4, rest_s=0.6)
 PERSON = Person(speed=0.9)

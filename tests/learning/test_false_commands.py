@@ -8,7 +8,9 @@ import pytest
 
 from tests.support.results import stream_result
 from wristlinkd.core.errors import UsageError
-from wristlinkd.core.false_commands import (
+from wristlinkd.core.machine import Phase
+from wristlinkd.core.machine_types import Gesture, State
+from wristlinkd.learning.false_commands import (
     IN_GESTURE_RECORDINGS,
     RESTING_STATES,
     SETTINGS,
@@ -16,8 +18,6 @@ from wristlinkd.core.false_commands import (
     machine_in,
     unintended_state_changes,
 )
-from wristlinkd.core.machine import Phase
-from wristlinkd.core.machine_types import Gesture, State
 
 #: A result of one recording, from geotec unless ``source=`` says otherwise.
 _result = functools.partial(stream_result, source="geotec")

@@ -9,10 +9,10 @@ import pytest
 
 from tests.support.results import stream_result
 from wristlinkd.core.errors import DatasetError
-from wristlinkd.core.forearm import Person, generate_negative, generate_session
 from wristlinkd.core.recogniser import Detection
 from wristlinkd.core.recording import GestureEvent, Recording
-from wristlinkd.core.scoring import (
+from wristlinkd.learning.forearm import Person, generate_negative, generate_session
+from wristlinkd.learning.scoring import (
     CLASSES,
     NONE,
     evaluate_results,

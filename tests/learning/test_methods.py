@@ -1,4 +1,4 @@
-"""The method registry: paper and correlation behind one interface."""
+"""The method registries: loaders (core) and trainers (learning) under one name."""
 
 from __future__ import annotations
 
@@ -9,31 +9,39 @@ import numpy as np
 import pytest
 
 from tests.core import gesture_data
-from wristlinkd.core import methods
+from wristlinkd.core import methods as runtime
 from wristlinkd.core.errors import DatasetError, ModelError, UsageError
 from wristlinkd.core.matcher import TemplateRecogniser
-from wristlinkd.core.methods import (
+from wristlinkd.core.methods import Method, load_recogniser, method_for, method_names
+from wristlinkd.core.recording import Recording
+from wristlinkd.core.templates import TemplateSet
+from wristlinkd.learning import methods
+from wristlinkd.learning.methods import (
     SPOTTER_FP_BUDGET_PER_MIN,
     SPOTTER_THRESHOLD,
     SPOTTER_THRESHOLD_GRID,
     SPOTTER_THRESHOLD_TOLERANCE,
     THETA_GRID,
-    Method,
+    Trainer,
     TrainingData,
     adapt_model,
     choose_settings,
     false_positive_kinds,
-    load_recogniser,
-    method_for,
-    method_names,
     pick_threshold,
     resolve,
     train_model,
 )
-from wristlinkd.core.recording import Recording
-from wristlinkd.core.scoring import Evaluation
-from wristlinkd.core.templates import TemplateSet
-from wristlinkd.core.training import correlation_params
+from wristlinkd.learning.scoring import Evaluation
+from wristlinkd.learning.training import correlation_params
+
+
+def _plain_method(monkeypatch: pytest.MonkeyPatch, name: str) -> None:
+    """Register ``name``: paper's loader and paper's training, nothing else."""
+    monkeypatch.setattr(runtime, "_METHODS", dict(runtime._METHODS))
+    monkeypatch.setattr(runtime, "_ALIASES", dict(runtime._ALIASES))
+    monkeypatch.setattr(methods, "_TRAINERS", dict(methods._TRAINERS))
+    runtime.register(Method(name, "test", runtime.resolve("paper").load))
+    methods.register(Trainer(name, resolve("paper").train))
 
 
 def test_names_and_the_default_alias() -> None:
@@ -48,23 +56,37 @@ def test_names_and_the_default_alias() -> None:
 
 def test_registering_twice_or_a_bad_default_is_a_usage_error() -> None:
     """Names are unique; the default must be registered."""
-    paper = resolve("paper")
+    paper = runtime.resolve("paper")
     with pytest.raises(UsageError):
-        methods.register(paper)
+        runtime.register(paper)
     with pytest.raises(UsageError):
-        methods.register(Method("default", "", paper.train, paper.load))
+        runtime.register(Method("default", "", paper.load))
     with pytest.raises(UsageError):
-        methods.set_default("magic")
+        runtime.set_default("magic")
+    with pytest.raises(UsageError, match="already has a trainer"):
+        methods.register(resolve("paper"))
+    with pytest.raises(UsageError, match="no method 'magic' to train"):
+        methods.register(Trainer("magic", resolve("paper").train))
+    with pytest.raises(UsageError, match="no method 'default' to train"):
+        methods.register(Trainer("default", resolve("paper").train))
+
+
+def test_a_method_that_only_runs_cannot_be_trained(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A loader without a trainer runs, and training it says it cannot."""
+    monkeypatch.setattr(runtime, "_METHODS", dict(runtime._METHODS))
+    runtime.register(Method("runonly", "test", runtime.resolve("paper").load))
+    with pytest.raises(ModelError, match="'runonly' cannot be trained here"):
+        train_model("runonly", TrainingData(()), np.random.default_rng(0))
 
 
 def test_a_new_method_is_one_registration(monkeypatch: pytest.MonkeyPatch) -> None:
     """register + set_default moves the default without touching callers."""
-    monkeypatch.setattr(methods, "_METHODS", dict(methods._METHODS))
-    monkeypatch.setattr(methods, "_ALIASES", dict(methods._ALIASES))
-    paper = resolve("paper")
-    methods.register(Method("other", "test", paper.train, paper.load))
-    methods.set_default("other")
+    _plain_method(monkeypatch, "other")
+    runtime.set_default("other")
     assert resolve("default").name == "other"
+    assert runtime.resolve("default").name == "other"
 
 
 def test_paper_trains_loads_and_reports() -> None:
@@ -176,9 +198,7 @@ def test_adapt_model_personalises() -> None:
 
 def test_a_method_without_adaptation(monkeypatch: pytest.MonkeyPatch) -> None:
     """adapt_model on a method that cannot adapt is a ModelError."""
-    monkeypatch.setattr(methods, "_METHODS", dict(methods._METHODS))
-    paper = resolve("paper")
-    methods.register(Method("fixed", "test", paper.train, paper.load))
+    _plain_method(monkeypatch, "fixed")
     with pytest.raises(ModelError, match="cannot personalise"):
         adapt_model("fixed", b"{}", TrainingData(()))
 
@@ -206,9 +226,7 @@ def test_with_threshold_changes_only_the_threshold(
         methods.with_threshold("paper", paper, -2.0)
     with pytest.raises(ModelError, match="made by method 'paper'"):
         methods.with_threshold("spotter", paper, 0.5)
-    monkeypatch.setattr(methods, "_METHODS", dict(methods._METHODS))
-    base = resolve("paper")
-    methods.register(Method("fixed", "test", base.train, base.load))
+    _plain_method(monkeypatch, "fixed")
     fixed = TemplateSet.from_bytes(paper).with_settings(method="fixed").to_bytes()
     with pytest.raises(ModelError, match="no decision threshold"):
         methods.with_threshold("fixed", fixed, 0.5)
@@ -394,7 +412,7 @@ def test_the_threshold_keeps_the_false_positive_budget() -> None:
 
 def test_nested_cross_validation_chooses_on_the_training_folds_only() -> None:
     """Each fold's model chose its threshold on that fold's training people."""
-    from wristlinkd.core.crossval import cross_validate
+    from wristlinkd.learning.crossval import cross_validate
 
     data = _people(6, reps=1)
     cv = cross_validate(

@@ -1,11 +1,11 @@
 """Leave-people-out cross-validation and personalisation, by the streaming protocol.
 
 Folds are by person, deterministic, over gestures and negatives together
-(:func:`wristlinkd.core.folds.fold_of`: every recording carries
+(:func:`wristlinkd.learning.folds.fold_of`: every recording carries
 ``meta["person"]``, unique across sources; a source without people is one
 group). For fold ``f`` the method is trained on the gesture recordings and
 negatives of the other folds and streamed over fold ``f``'s gesture and
-negative recordings (:mod:`wristlinkd.core.scoring`), so every recording is
+negative recordings (:mod:`wristlinkd.learning.scoring`), so every recording is
 evaluated exactly once, by a model that never saw its person: not their
 gestures, not their other recordings. A recording without a person id is
 refused (:class:`~wristlinkd.core.errors.DatasetError`).
@@ -17,7 +17,7 @@ false-positive trade-off of one training run.
 
 Personalisation (the paper's future work): a person's first ``reps``
 repetitions of each gesture adapt the base model
-(:func:`wristlinkd.core.methods.adapt_model`); the base and the adapted
+(:func:`wristlinkd.learning.methods.adapt_model`); the base and the adapted
 model are both streamed over that person's *remaining* repetitions, so the
 gain is measured on the same held-out recordings.
 """
@@ -30,20 +30,25 @@ from dataclasses import dataclass
 import numpy as np
 
 from wristlinkd.core.errors import DatasetError
-from wristlinkd.core.folds import fold_of, person_of, persons
-from wristlinkd.core.methods import (
+from wristlinkd.core.methods import load_recogniser
+from wristlinkd.core.recording import Recording
+from wristlinkd.learning.folds import fold_of, person_of, persons
+from wristlinkd.learning.methods import (
     Progress,
     TrainingData,
     adapt_model,
     at_threshold,
-    load_recogniser,
     no_progress,
     prefixed,
     train_model,
     with_threshold,
 )
-from wristlinkd.core.recording import Recording
-from wristlinkd.core.scoring import Evaluation, StreamResult, evaluate_results, stream
+from wristlinkd.learning.scoring import (
+    Evaluation,
+    StreamResult,
+    evaluate_results,
+    stream,
+)
 
 __all__ = [
     "CrossValidation",
@@ -119,7 +124,7 @@ def sweep_thresholds(
     """Score each threshold: every run's model, retuned, over its recordings.
 
     Each run's recordings are traced once
-    (:func:`~wristlinkd.core.methods.at_threshold`: the same results as
+    (:func:`~wristlinkd.learning.methods.at_threshold`: the same results as
     streaming them through the retuned model, tested) and every threshold
     is applied to the traces.
 

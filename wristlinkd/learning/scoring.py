@@ -35,7 +35,7 @@ from wristlinkd.core.recogniser import Detection, Recogniser
 from wristlinkd.core.recording import GestureEvent, Recording
 from wristlinkd.core.resample import signal_matrix
 from wristlinkd.core.runner import DEFAULT_GESTURE_MAP
-from wristlinkd.core.training import motion_energy
+from wristlinkd.learning.training import motion_energy
 
 __all__ = [
     "CLASSES",

@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 
-from wristlinkd.core.forearm import Person, generate_negative, generate_session
-from wristlinkd.core.motion_statistics import motion_statistics
 from wristlinkd.core.recording import GestureEvent, Recording
+from wristlinkd.learning.forearm import Person, generate_negative, generate_session
+from wristlinkd.learning.motion_statistics import motion_statistics
 
 
 def test_gestures_are_measured_on_the_spotters_axes() -> None:

@@ -99,7 +99,8 @@ NEGATIVE_KINDS: tuple[str, ...] = (
 )  # fmt: skip
 #: The kinds that are deliberate arm motion a person might make on purpose
 #: (shapes drawn in the air, forearm twists): like GRWD's twist / p / s / v,
-#: hard negatives for training (:data:`wristlinkd.core.methods.HARD_NEGATIVE_SUFFIX`).
+#: hard negatives for training
+#: (:data:`wristlinkd.learning.methods.HARD_NEGATIVE_SUFFIX`).
 DELIBERATE_KINDS: tuple[str, ...] = ("shape", "twist")
 
 _DEG = math.pi / 180.0
@@ -450,7 +451,7 @@ def generate_session(
     times = _sample_times(rng, duration, person.rate_hz)
     rows = _sensors(motion, times, person, rng)
     info = {
-        "device": "generated (wristlinkd.core.forearm)",
+        "device": "generated (wristlinkd.learning.forearm)",
         "rate_hz": f"{person.rate_hz:g}",
     }
     info.update(meta or {})
@@ -799,7 +800,7 @@ def generate_negative(
     times = _sample_times(rng, duration_s, person.rate_hz)
     rows = _sensors(motion, times, person, rng)
     info = {
-        "device": "generated (wristlinkd.core.forearm)",
+        "device": "generated (wristlinkd.learning.forearm)",
         "rate_hz": f"{person.rate_hz:g}",
         "motion": kind,
     }

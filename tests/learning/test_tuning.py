@@ -8,13 +8,13 @@ import numpy as np
 
 from tests.core import gesture_data
 from wristlinkd.core.matcher import TemplateRecogniser
-from wristlinkd.core.methods import TrainingData, train_model
 from wristlinkd.core.recording import Recording
-from wristlinkd.core.scoring import StreamResult, result_of, stream
 from wristlinkd.core.spotter import Spotter, SpotterModel
-from wristlinkd.core.spotter_training import SpotterSettings, train_spotter
 from wristlinkd.core.templates import TemplateSet
-from wristlinkd.core.tuning import (
+from wristlinkd.learning.methods import TrainingData, train_model
+from wristlinkd.learning.scoring import StreamResult, result_of, stream
+from wristlinkd.learning.spotter_training import SpotterSettings, train_spotter
+from wristlinkd.learning.tuning import (
     score_traces,
     spotter_at_threshold,
     templates_at_threshold,

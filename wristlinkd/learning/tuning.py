@@ -13,9 +13,9 @@ recording's trace once and replay only the decision rule per threshold:
   the streaming spotter), decided by :func:`wristlinkd.core.spotter.decide`
   with the model's threshold replaced.
 
-The result per threshold is the same :class:`~wristlinkd.core.scoring.StreamResult`
+The result per threshold is the same :class:`~wristlinkd.learning.scoring.StreamResult`
 list streaming would give (tested), so
-:func:`~wristlinkd.core.scoring.evaluate_results` scores it.
+:func:`~wristlinkd.learning.scoring.evaluate_results` scores it.
 """
 
 from __future__ import annotations
@@ -30,11 +30,11 @@ from wristlinkd.core.matcher import STD_FLOOR, batch_scores, decide_trace
 from wristlinkd.core.recogniser import Detection
 from wristlinkd.core.recording import Recording
 from wristlinkd.core.resample import resample, signal_matrix
-from wristlinkd.core.scoring import StreamResult, result_of
 from wristlinkd.core.signals import Signal
 from wristlinkd.core.spotter import SpotterModel, batch_probabilities, decide
-from wristlinkd.core.spotter_training import recording_arrays
 from wristlinkd.core.templates import TemplateSet
+from wristlinkd.learning.scoring import StreamResult, result_of
+from wristlinkd.learning.spotter_training import recording_arrays
 
 __all__ = [
     "AtThreshold",

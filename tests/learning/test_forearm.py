@@ -8,7 +8,10 @@ import numpy as np
 import pytest
 
 from wristlinkd.core.errors import UsageError
-from wristlinkd.core.forearm import (
+from wristlinkd.core.recording import COLUMNS, format_recording, parse_recording
+from wristlinkd.core.rotation import euler_from_quaternions
+from wristlinkd.core.signals import GRAVITY_M_S2
+from wristlinkd.learning.forearm import (
     GESTURE_LABELS,
     NEGATIVE_KINDS,
     Person,
@@ -18,9 +21,6 @@ from wristlinkd.core.forearm import (
     min_jerk,
     random_person,
 )
-from wristlinkd.core.recording import COLUMNS, format_recording, parse_recording
-from wristlinkd.core.rotation import euler_from_quaternions
-from wristlinkd.core.signals import GRAVITY_M_S2
 
 COL = {c: i for i, c in enumerate(COLUMNS)}
 
