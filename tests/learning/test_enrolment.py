@@ -24,7 +24,7 @@ from wristlinkd.learning.enrolment import (
     personalise,
 )
 from wristlinkd.learning.forearm import Person, generate_negative, generate_session
-from wristlinkd.learning.guided import Prompt, PromptKind, SessionPlan
+from wristlinkd.learning.prompted import Prompt, PromptKind, SessionPlan
 from wristlinkd.learning.scoring import stream
 
 PACE = SessionPlan(lead_in_s=1.0, ready_s=0.4, window_s=2.4, rest_s=0.6)

@@ -15,7 +15,7 @@ from wristlinkd.core.errors import ConfigError, ExitCode, UsageError
 if TYPE_CHECKING:
     from wristlinkd.adapters.watch_ws import WatchWebSocketServer
     from wristlinkd.core.inbox import SamplesReceived, WatchControl
-    from wristlinkd.learning.guided import Prompt, SessionPlan
+    from wristlinkd.learning.prompted import Prompt, SessionPlan
 
 HELP = "record your own gestures from a live watch, guided"
 DESCRIPTION = """\
@@ -87,7 +87,7 @@ class _Sink:
 def run(args: argparse.Namespace) -> int:
     """Run the guided session until every repetition is recorded."""
     from wristlinkd.core.endpoints import parse_host_port
-    from wristlinkd.learning.guided import SessionPlan
+    from wristlinkd.learning.prompted import SessionPlan
 
     try:
         config = load_config(args.config)
@@ -153,7 +153,7 @@ def _generated(plan: SessionPlan, args: argparse.Namespace) -> int:
 
 def _haptic_for(prompt: Prompt) -> tuple[float, float] | None:
     """Return (level, duration_s) of the buzz for a prompt, if any."""
-    from wristlinkd.learning.guided import PromptKind
+    from wristlinkd.learning.prompted import PromptKind
 
     if prompt.kind is PromptKind.READY:
         return 0.4, 0.08
@@ -216,7 +216,7 @@ async def _session(
     from wristlinkd.core.fusion import WatchFusion
     from wristlinkd.core.protocol import Haptic, StateReport
     from wristlinkd.core.recording import format_event, format_header, format_row
-    from wristlinkd.learning.guided import GuidedSession
+    from wristlinkd.learning.prompted import PromptedSession
 
     loop = asyncio.get_running_loop()
     meta = {
@@ -225,7 +225,7 @@ async def _session(
         "session": f"{plan.repetitions} x {','.join(plan.labels)}",
     }
     out.write(format_header(meta))
-    session = GuidedSession(plan)
+    session = PromptedSession(plan)
     fusion = WatchFusion()
     bar = _Bar(plan.total)
 

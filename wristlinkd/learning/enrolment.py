@@ -10,7 +10,7 @@ edge owns the watch, the clock and the thread the adaptation runs on.
   :func:`wristlinkd.learning.methods.adapt_model`). It takes seconds: the edge
   runs it off the control loop.
 * :class:`Enrolment` is one first-run session, "three of each, a check,
-  done": a guided collection (:class:`~wristlinkd.learning.guided.GuidedSession`:
+  done": a guided collection (:class:`~wristlinkd.learning.prompted.PromptedSession`:
   ready, go, rest per repetition, gestures interleaved), then
   :attr:`Stage.ADAPTING` (the edge calls :func:`personalise` with
   :meth:`Enrolment.training_data` and hands the result back with
@@ -41,8 +41,13 @@ from wristlinkd.core.errors import DatasetError, UsageError
 from wristlinkd.core.recogniser import Detection, Recogniser
 from wristlinkd.core.recording import COLUMNS, GestureEvent, Recording
 from wristlinkd.core.signals import SignalFrame
-from wristlinkd.learning.guided import GuidedSession, Prompt, PromptKind, SessionPlan
 from wristlinkd.learning.methods import TrainedModel, TrainingData, adapt_model
+from wristlinkd.learning.prompted import (
+    Prompt,
+    PromptedSession,
+    PromptKind,
+    SessionPlan,
+)
 from wristlinkd.learning.scoring import CLASS_OF, StreamResult, assign_detections
 
 __all__ = [
@@ -194,7 +199,7 @@ class Enrolment:
         self.stage = Stage.COLLECTING
         self.attempts = 0
         self.checks: list[CheckResult] = []
-        self._session = GuidedSession(plan.round(plan.labels, plan.repetitions))
+        self._session = PromptedSession(plan.round(plan.labels, plan.repetitions))
         self._frames: list[SignalFrame] = []
         self._collected: list[Recording] = []
         self._recogniser: Recogniser | None = None
@@ -277,7 +282,7 @@ class Enrolment:
         recogniser.reset()
         self._detections = []
         self.stage = Stage.CHECKING
-        self._session = GuidedSession(
+        self._session = PromptedSession(
             self.plan.round(self.plan.labels, self.plan.check_repetitions)
         )
         note = self._note("check: each gesture once more")
@@ -343,7 +348,7 @@ class Enrolment:
         # The check's repetitions were prompted too: they train the next try.
         self._collected.append(recording)
         self.stage = Stage.COLLECTING
-        self._session = GuidedSession(self.plan.round(failed, self.plan.repetitions))
+        self._session = PromptedSession(self.plan.round(failed, self.plan.repetitions))
         note = self._note("again: " + ", ".join(label.upper() for label in failed))
         return [note, *self._session.on_sample(self._last_time_ms(), self._now)]
 

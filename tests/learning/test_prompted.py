@@ -7,7 +7,7 @@ import math
 import pytest
 
 from wristlinkd.core.errors import UsageError
-from wristlinkd.learning.guided import GuidedSession, PromptKind, SessionPlan
+from wristlinkd.learning.prompted import PromptedSession, PromptKind, SessionPlan
 
 PLAN = SessionPlan(
     labels=("up", "down"),
@@ -21,7 +21,7 @@ PLAN = SessionPlan(
 
 def test_waits_for_the_watch_then_settles() -> None:
     """Nothing is scheduled before the first sample; then a lead-in rest."""
-    s = GuidedSession(PLAN)
+    s = PromptedSession(PLAN)
     assert [p.kind for p in s.start()] == [PromptKind.WAITING]
     assert s.next_deadline() == math.inf
     assert s.tick(100.0) == ([], [])
@@ -33,7 +33,7 @@ def test_waits_for_the_watch_then_settles() -> None:
 
 def test_full_schedule_labels_each_go_window_in_watch_time() -> None:
     """Interleaved prompts; each event spans its go window, in watch time."""
-    s = GuidedSession(PLAN)
+    s = PromptedSession(PLAN)
     s.on_sample(watch_time_ms=5000.0, now=10.0)  # watch time = now * 1000 - 5000
     seen = []
     now = 10.0
@@ -59,7 +59,7 @@ def test_full_schedule_labels_each_go_window_in_watch_time() -> None:
 
 def test_a_late_tick_catches_up_in_one_call() -> None:
     """A tick long after its deadline returns every missed step."""
-    s = GuidedSession(PLAN)
+    s = PromptedSession(PLAN)
     s.on_sample(0.0, 0.0)
     prompts, events = s.tick(1000.0)
     assert [e.label for e in events] == ["up", "down", "up", "down"]
@@ -70,7 +70,7 @@ def test_a_late_tick_catches_up_in_one_call() -> None:
 def test_watch_time_needs_a_sample() -> None:
     """Before any sample the watch clock is unknown."""
     with pytest.raises(UsageError):
-        GuidedSession(PLAN).watch_time_ms(1.0)
+        PromptedSession(PLAN).watch_time_ms(1.0)
 
 
 @pytest.mark.parametrize(

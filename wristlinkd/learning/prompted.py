@@ -1,8 +1,8 @@
-"""A guided recording session: when to prompt each repetition, and its label.
+"""A prompted recording session: when to prompt each repetition, and its label.
 
-``wristlinkd record`` runs one :class:`GuidedSession`. The session is pure:
+``wristlinkd record`` runs one :class:`PromptedSession`. The session is pure:
 the edge feeds it the watch's samples (their watch time and arrival time)
-and calls :meth:`GuidedSession.tick` when :meth:`GuidedSession.next_deadline`
+and calls :meth:`PromptedSession.tick` when :meth:`PromptedSession.next_deadline`
 passes; it returns :class:`Prompt` s to show on the watch and the terminal
 (an on-screen word and a buzz) and the labelled :class:`GestureEvent` s to
 write into the recording.
@@ -27,7 +27,7 @@ from enum import StrEnum
 from wristlinkd.core.errors import UsageError
 from wristlinkd.core.recording import GestureEvent
 
-__all__ = ["GuidedSession", "Prompt", "PromptKind", "SessionPlan"]
+__all__ = ["Prompt", "PromptKind", "PromptedSession", "SessionPlan"]
 
 
 class PromptKind(StrEnum):
@@ -110,7 +110,7 @@ class Prompt:
     message: str
 
 
-class GuidedSession:
+class PromptedSession:
     """The schedule of one guided recording (module docstring)."""
 
     def __init__(self, plan: SessionPlan) -> None:
