@@ -205,3 +205,13 @@ def test_measure_runs_the_command_and_keeps_its_output(tmp_path: Path) -> None:
     assert not (tmp_path / "bad.json").exists()
     with pytest.raises(figures.FigureError, match="nope"):
         figures.measure(["nope"], tmp_path, tmp_path, spec)
+
+
+def test_the_default_spotter_threshold_is_the_measured_nested_choice() -> None:
+    """SPOTTER_THRESHOLD is what `train-spotter` chose on every person."""
+    from wristlinkd.learning.methods import SPOTTER_THRESHOLD, SPOTTER_THRESHOLD_GRID
+
+    record = json.loads((FIGURES / "train-spotter.json").read_text())
+    choice = record["output"]["threshold_choice"]
+    assert SPOTTER_THRESHOLD == choice["chosen"]
+    assert [c["threshold"] for c in choice["curve"]] == list(SPOTTER_THRESHOLD_GRID)

@@ -427,12 +427,13 @@ register(
 #: The spotter's decision threshold (on the ensemble's mean probability)
 #: when training cannot choose one (``threshold`` not given and fewer than
 #: :data:`SPOTTER_THRESHOLD_FOLDS` people to choose it by cross-validation,
-#: e.g. one person's own recordings). 0.7 is the choice of the earlier,
-#: 1.6 s ensemble on GRWD with GeoTec and BasicMotions; the nested choice
-#: (:func:`choose_spotter_threshold`) of the current spotter on all of them,
+#: e.g. one person's own recordings): the nested choice
+#: (:func:`choose_spotter_threshold`) on every person of the shared data,
 #:   wristlinkd train --method spotter $ALL --out spotter.json --json
-#: (figure ``train-spotter``), is not measured yet (README "Figures").
-SPOTTER_THRESHOLD = 0.7
+#: (figure ``train-spotter``, docs/figures/train-spotter.json; a test keeps
+#: the two equal). No threshold kept every kind of negative within
+#: :data:`SPOTTER_FP_BUDGET_PER_MIN` there, so the rule took the quietest.
+SPOTTER_THRESHOLD = 0.99
 #: The thresholds the nested choice tries.
 SPOTTER_THRESHOLD_GRID: tuple[float, ...] = (
     0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.9, 0.93, 0.95, 0.97, 0.98, 0.99,
