@@ -4,6 +4,9 @@ Generated data is what the project may ship (the starter templates), what
 the demo's scripted watch replays, and what the tests use; nothing here
 comes from a recorded dataset. Pure numpy; all randomness comes from the
 ``numpy.random.Generator`` passed in, so a seed reproduces a session.
+One module of about 800 lines on purpose: the gestures and the everyday
+motion are one generative model (the same person, body sway, wrist path and
+sensor synthesis), and splitting it would export its private kinematics.
 
 The model
 ---------
