@@ -9,7 +9,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from wristlinkd.sim.autopilot import (
+from wristlinkd.sim.emulator import (
     ArduCopter,
     Autopilot,
     AutopilotSettings,

@@ -7,7 +7,7 @@ import math
 import pytest
 
 from tests.sim.harness import M, Rig
-from wristlinkd.sim.autopilot import (
+from wristlinkd.sim.emulator import (
     ECHO_MASK_POSITION,
     ECHO_MASK_VELOCITY,
     ArduCopter,

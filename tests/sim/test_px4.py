@@ -8,7 +8,7 @@ import struct
 import pytest
 
 from tests.sim.harness import M, Rig
-from wristlinkd.sim.autopilot import Flavour, Px4, Px4Mode
+from wristlinkd.sim.emulator import Flavour, Px4, Px4Mode
 
 ACCEPTED = M.MAV_RESULT_ACCEPTED
 REJECTED = M.MAV_RESULT_TEMPORARILY_REJECTED

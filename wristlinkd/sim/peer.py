@@ -1,6 +1,6 @@
 """The simulator as a real MAVLink peer: codec, clock, faults, control socket.
 
-:class:`SimPeer` owns one :class:`~wristlinkd.sim.autopilot.Autopilot`, puts
+:class:`SimPeer` owns one :class:`~wristlinkd.sim.emulator.Autopilot`, puts
 pymavlink's MAVLink 2 codec over a byte transport from
 :mod:`wristlinkd.adapters.vehicle.transport`, and runs the simulated clock
 (real time, or ``speedup`` times faster). It prints one ``ready:`` line once
@@ -44,7 +44,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from wristlinkd.adapters.vehicle.transport import Transport, open_transport
 from wristlinkd.core.endpoints import Endpoint, HostPort, Scheme
-from wristlinkd.sim.autopilot import (
+from wristlinkd.sim.emulator import (
     Autopilot,
     AutopilotSettings,
     Flavour,
