@@ -9,10 +9,10 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from wristlinkd.sim.emulator import (
-    ArduCopter,
-    Autopilot,
+from wristlinkd.sim import (
     AutopilotSettings,
+    EmulatedArduCopter,
+    EmulatedAutopilot,
     Flavour,
     make_autopilot,
     make_vehicle,
@@ -42,7 +42,7 @@ GCS_SYSID = 255
 class Rig:
     """An autopilot, its vehicle, a GCS-side codec, and everything it sent."""
 
-    ap: Autopilot
+    ap: EmulatedAutopilot
     t: float = 0.0
     out: list[Any] = field(default_factory=list)
     gcs: Any = None
@@ -71,9 +71,9 @@ class Rig:
         return rig
 
     @property
-    def copter(self) -> ArduCopter:
+    def copter(self) -> EmulatedArduCopter:
         """Return the autopilot as ArduCopter (for its own attributes)."""
-        assert isinstance(self.ap, ArduCopter)
+        assert isinstance(self.ap, EmulatedArduCopter)
         return self.ap
 
     @property

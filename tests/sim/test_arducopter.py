@@ -7,16 +7,15 @@ import math
 import pytest
 
 from tests.sim.harness import M, Rig
-from wristlinkd.sim.emulator import (
-    ECHO_MASK_POSITION,
-    ECHO_MASK_VELOCITY,
-    ArduCopter,
+from wristlinkd.sim import (
     AutopilotSettings,
     CopterMode,
+    EmulatedArduCopter,
     Flavour,
     make_autopilot,
     make_vehicle,
 )
+from wristlinkd.sim.arducopter import ECHO_MASK_POSITION, ECHO_MASK_VELOCITY
 
 ACCEPTED = M.MAV_RESULT_ACCEPTED
 FAILED = M.MAV_RESULT_FAILED
@@ -66,7 +65,7 @@ def test_silent_until_booted_then_says_hello() -> None:
     """Nothing is sent before the boot delay; then a banner and heartbeats."""
     settings = AutopilotSettings(Flavour.ARDUPILOT)
     ap = make_autopilot(settings, make_vehicle(Flavour.ARDUPILOT), 0.0)
-    assert ap.boot_delay_s == ArduCopter.BOOT_DELAY_S
+    assert ap.boot_delay_s == EmulatedArduCopter.BOOT_DELAY_S
     assert ap.ready_delay_s == 42.0  # the measured 41-44 s
     ap.advance(1.4)
     assert ap.drain() == []
@@ -429,7 +428,7 @@ def test_message_intervals_set_rates_and_unknown_ids_fail() -> None:
         rig.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
         == ACCEPTED
     )
-    assert rig.last("HOME_POSITION").latitude == round(ArduCopter.HOME[0] * 1e7)
+    assert rig.last("HOME_POSITION").latitude == round(EmulatedArduCopter.HOME[0] * 1e7)
 
 
 def test_telemetry_reports_the_vehicle() -> None:
@@ -440,7 +439,7 @@ def test_telemetry_reports_the_vehicle() -> None:
     assert lp.z == pytest.approx(-5.0, abs=0.02)
     gp = rig.last("GLOBAL_POSITION_INT")
     assert gp.relative_alt == pytest.approx(5000, abs=20)
-    assert gp.alt == pytest.approx((ArduCopter.HOME[2] + 5.0) * 1000, abs=20)
+    assert gp.alt == pytest.approx((EmulatedArduCopter.HOME[2] + 5.0) * 1000, abs=20)
     assert rig.last("ATTITUDE").time_boot_ms == pytest.approx(rig.t * 1000, abs=300)
     status = rig.last("SYS_STATUS")
     assert 14_000 < status.voltage_battery < 17_000

@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from tests.conftest import TICK_S, WAIT_S
 from wristlinkd.core.endpoints import HostPort, parse_endpoint
-from wristlinkd.sim.emulator import Flavour
+from wristlinkd.sim import Flavour
 from wristlinkd.sim.peer import Faults, SimClock, SimOptions, SimPeer
 
 M = mavlink

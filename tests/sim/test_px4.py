@@ -8,7 +8,7 @@ import struct
 import pytest
 
 from tests.sim.harness import M, Rig
-from wristlinkd.sim.emulator import Flavour, Px4, Px4Mode
+from wristlinkd.sim import EmulatedPx4, Flavour, Px4Mode
 
 ACCEPTED = M.MAV_RESULT_ACCEPTED
 REJECTED = M.MAV_RESULT_TEMPORARILY_REJECTED
@@ -55,7 +55,7 @@ def test_heartbeat_is_px4_in_auto_loiter() -> None:
     hb = rig.last("HEARTBEAT")
     assert (hb.type, hb.autopilot, hb.custom_mode) == (2, 12, LOITER)
     assert hb.base_mode == 1 | 4 | 8 | 16  # CUSTOM | AUTO | GUIDED | STABILIZE
-    assert Px4.BOOT_DELAY_S == 1.35
+    assert EmulatedPx4.BOOT_DELAY_S == 1.35
 
 
 def test_prearm_bit_only_in_health_after_the_delay() -> None:
@@ -215,7 +215,9 @@ def test_nav_takeoff_altitude_is_amsl_with_a_minimum() -> None:
     since = len(rig.out)
     rig.command(M.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, 5.0)
     assert any("minimum takeoff altitude" in t for t in rig.texts(since))
-    rig.command(M.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, Px4.HOME[2] + 4.0)
+    rig.command(
+        M.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, EmulatedPx4.HOME[2] + 4.0
+    )
     rig.arm()
     rig.run_until(lambda: rig.ap.custom_mode == LOITER, 20.0)
     rig.run(3.0)

@@ -160,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the simulator until SIGINT / SIGTERM."""
     from wristlinkd.adapters.vehicle.transport import TransportUnavailable
     from wristlinkd.core.endpoints import parse_endpoint, parse_host_port
-    from wristlinkd.sim.emulator import (
+    from wristlinkd.sim import (
         AutopilotSettings,
         Flavour,
         make_autopilot,

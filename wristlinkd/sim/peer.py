@@ -1,6 +1,6 @@
 """The simulator as a real MAVLink peer: codec, clock, faults, control socket.
 
-:class:`SimPeer` owns one :class:`~wristlinkd.sim.emulator.Autopilot`, puts
+:class:`SimPeer` owns one :class:`~wristlinkd.sim.emulator.EmulatedAutopilot`, puts
 pymavlink's MAVLink 2 codec over a byte transport from
 :mod:`wristlinkd.adapters.vehicle.transport`, and runs the simulated clock
 (real time, or ``speedup`` times faster). It prints one ``ready:`` line once
@@ -44,13 +44,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from wristlinkd.adapters.vehicle.transport import Transport, open_transport
 from wristlinkd.core.endpoints import Endpoint, HostPort, Scheme
-from wristlinkd.sim.emulator import (
-    Autopilot,
-    AutopilotSettings,
-    Flavour,
-    make_autopilot,
-    make_vehicle,
-)
+from wristlinkd.sim import make_autopilot, make_vehicle
+from wristlinkd.sim.emulator import AutopilotSettings, EmulatedAutopilot, Flavour
 from wristlinkd.sim.physics import Environment
 
 __all__ = [
@@ -210,7 +205,7 @@ class SimPeer:
         self.faults = replace(options.faults)
         self._endpoint = options.endpoint
         self._rng = random.Random(options.seed + 1)
-        self.ap: Autopilot | None = None
+        self.ap: EmulatedAutopilot | None = None
         self._transport: Transport | None = None
         self._control: Transport | None = None
         self._control_buf = bytearray()
