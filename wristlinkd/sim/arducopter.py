@@ -59,7 +59,6 @@ from wristlinkd.sim.emulator import (
     PARAM_REAL32,
     POS_BITS,
     STANDBY,
-    UINT16_MAX,
     UNSUPPORTED,
     VEL_BITS,
     WARNING,
@@ -82,6 +81,7 @@ from wristlinkd.sim.physics import (
     VelocityDemand,
     wrap_pi,
 )
+from wristlinkd.sim.telemetry import UINT16_MAX
 
 __all__ = [
     "ARDUPILOT_FORCE_ARM",
@@ -503,11 +503,11 @@ class EmulatedArduCopter(EmulatedAutopilot):
 
     # -- setpoints --------------------------------------------------------------
 
+    def _takes_setpoint(self, msg: Message) -> bool:
+        return self.mode == CopterMode.GUIDED
+
     def _handle_setpoint(self, msg: Message, now: float) -> None:
         """GCS_MAVLINK_Copter::handle_message_set_position_target_local_ned."""
-        if self.mode != CopterMode.GUIDED:
-            self.stats["ignored"] += 1
-            return
         frame = msg.coordinate_frame
         if frame not in (
             FRAME_LOCAL_NED,

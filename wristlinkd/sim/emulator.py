@@ -35,6 +35,7 @@ from typing import Any, ClassVar
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from wristlinkd.sim import telemetry
 from wristlinkd.sim.physics import (
     Demand,
     Observation,
@@ -56,9 +57,6 @@ __all__ = [
 
 #: A pymavlink message object (the library is untyped).
 Message = Any
-
-_EARTH_RADIUS_M = 6_378_137.0
-UINT16_MAX = 65535
 
 # MAV_RESULT
 ACCEPTED: int = mavlink.MAV_RESULT_ACCEPTED
@@ -90,24 +88,6 @@ ON_GROUND: int = mavlink.MAV_LANDED_STATE_ON_GROUND
 IN_AIR: int = mavlink.MAV_LANDED_STATE_IN_AIR
 TAKING_OFF: int = mavlink.MAV_LANDED_STATE_TAKEOFF
 LANDING: int = mavlink.MAV_LANDED_STATE_LANDING
-
-# SYS_STATUS sensor bits we report.
-_SENSORS = (
-    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
-    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
-    | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-    | mavlink.MAV_SYS_STATUS_SENSOR_GPS
-    | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-    | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-    | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION
-    | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-    | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-    | mavlink.MAV_SYS_STATUS_AHRS
-    | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
-)
-_PREARM: int = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 
 # type_mask bits (POSITION_TARGET_TYPEMASK)
 POS_BITS = 0b111
@@ -188,13 +168,6 @@ class Param:
     type: int
 
 
-@dataclass(slots=True)
-class _Stream:
-    interval_s: float | None
-    default_s: float | None
-    next_s: float = 0.0
-
-
 class EmulatedAutopilot:
     """The behaviour both flavours share; subclasses fill in the firmware."""
 
@@ -257,21 +230,32 @@ class EmulatedAutopilot:
         self._t = now
         self._outbox: list[Message] = []
         self._deny: int | None = None
-        self._streams: dict[int, _Stream] = {}
-        for msg_id, hz in self.DEFAULT_RATES_HZ.items():
-            interval = None if hz is None else 1.0 / hz
-            self._streams[msg_id] = _Stream(interval, interval)
+        self._streams = telemetry.Streams(self.DEFAULT_RATES_HZ, _PHYSICS_DT_S)
         self._producers: dict[int, Callable[[Observation], Message | None]] = {
             mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
-            mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
-            mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: self._gps_raw_int,
-            mavlink.MAVLINK_MSG_ID_ATTITUDE: self._attitude,
+            mavlink.MAVLINK_MSG_ID_SYS_STATUS: lambda obs: telemetry.sys_status(
+                obs, self._prearm_present(), self._prearm_healthy()
+            ),
+            mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: lambda obs: telemetry.gps_raw_int(
+                obs, self.home, self._has_fix()
+            ),
+            mavlink.MAVLINK_MSG_ID_ATTITUDE: lambda obs: telemetry.attitude(
+                obs, self.time_boot_ms
+            ),
             mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._local_position_ned,
             mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position_int,
-            mavlink.MAVLINK_MSG_ID_VFR_HUD: self._vfr_hud,
-            mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: self._battery_status,
-            mavlink.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
-            mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
+            mavlink.MAVLINK_MSG_ID_VFR_HUD: lambda obs: telemetry.vfr_hud(
+                obs, self.home, self.armed
+            ),
+            mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: lambda obs: telemetry.battery_status(
+                obs, self.vehicle.battery.cells, self.vehicle.state.used_mah
+            ),
+            mavlink.MAVLINK_MSG_ID_HOME_POSITION: lambda _: telemetry.home_position(
+                self.home
+            ),
+            mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: lambda _: (
+                telemetry.extended_sys_state(self._landed_state())
+            ),
         }
         self.stats = {"received": 0, "ignored": 0, "commands": 0, "setpoints": 0}
 
@@ -335,8 +319,7 @@ class EmulatedAutopilot:
                 return
             self.booted = True
             self._t = self.power_on_s + self.boot_delay_s
-            for stream in self._streams.values():
-                stream.next_s = self._t
+            self._streams.start(self._t)
             self._on_boot()
         dt = _PHYSICS_DT_S
         while self._t + dt <= now + 1e-9:
@@ -428,6 +411,10 @@ class EmulatedAutopilot:
         """MAV_CMD_NAV_LAND: return a MAV_RESULT."""
         raise NotImplementedError
 
+    def _takes_setpoint(self, msg: Message) -> bool:
+        """Return whether SET_POSITION_TARGET_LOCAL_NED is taken now (else ignored)."""
+        return True
+
     def _handle_setpoint(self, msg: Message, now: float) -> None:
         raise NotImplementedError
 
@@ -464,8 +451,8 @@ class EmulatedAutopilot:
 
     def _handlers(self) -> dict[int, Callable[[Message, float], None]]:
         return {
-            mavlink.MAVLINK_MSG_ID_COMMAND_LONG: self._handle_command_long,
-            mavlink.MAVLINK_MSG_ID_COMMAND_INT: self._handle_command_int,
+            mavlink.MAVLINK_MSG_ID_COMMAND_LONG: self._handle_command,
+            mavlink.MAVLINK_MSG_ID_COMMAND_INT: self._handle_command,
             mavlink.MAVLINK_MSG_ID_SET_MODE: self._handle_set_mode,
             mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: self._setpoint,
             mavlink.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE: self._handle_rc_override,
@@ -486,6 +473,9 @@ class EmulatedAutopilot:
             self.stats["ignored"] += 1
             return
         self.stats["setpoints"] += 1
+        if not self._takes_setpoint(msg):
+            self.stats["ignored"] += 1
+            return
         self._handle_setpoint(msg, now)
 
     def _send(self, msg: Message) -> None:
@@ -521,35 +511,16 @@ class EmulatedAutopilot:
             )
         )
 
-    def _handle_command_long(self, msg: Message, now: float) -> None:
+    def _handle_command(self, msg: Message, now: float) -> None:
+        """COMMAND_LONG, or COMMAND_INT with x, y in degE7 (as degrees) and z."""
+        if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_COMMAND_INT:
+            tail = (msg.x / 1e7, msg.y / 1e7, float(msg.z))
+        else:
+            tail = (float(msg.param5), float(msg.param6), float(msg.param7))
+        head = (float(msg.param1), float(msg.param2), float(msg.param3))
         cmd = Command(
             int(msg.command),
-            (
-                float(msg.param1),
-                float(msg.param2),
-                float(msg.param3),
-                float(msg.param4),
-                float(msg.param5),
-                float(msg.param6),
-                float(msg.param7),
-            ),
-            msg.get_srcSystem(),
-            msg.get_srcComponent(),
-        )
-        self._dispatch(cmd, msg.target_system, msg.target_component, now)
-
-    def _handle_command_int(self, msg: Message, now: float) -> None:
-        cmd = Command(
-            int(msg.command),
-            (
-                float(msg.param1),
-                float(msg.param2),
-                float(msg.param3),
-                float(msg.param4),
-                msg.x / 1e7,
-                msg.y / 1e7,
-                float(msg.z),
-            ),
+            (*head, float(msg.param4), *tail),
             msg.get_srcSystem(),
             msg.get_srcComponent(),
         )
@@ -602,7 +573,7 @@ class EmulatedAutopilot:
         if c == mavlink.MAV_CMD_REQUEST_MESSAGE:
             return self._request_message(int(p[0]))
         if c == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self._send(self._autopilot_version())
+            self._send(telemetry.autopilot_version(self._version()))
             return ACCEPTED
         if c == mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
             if int(p[0]) != 1:
@@ -614,28 +585,16 @@ class EmulatedAutopilot:
         return UNSUPPORTED
 
     def _set_interval(self, msg_id: int, interval_us: float) -> int:
-        stream = self._streams.get(msg_id)
-        if (
-            msg_id in self.FIXED_RATE
-            or stream is None
-            or msg_id not in self._producers
-            or not math.isfinite(interval_us)
-        ):
+        if msg_id in self.FIXED_RATE or msg_id not in self._producers:
             return FAILED
-        if interval_us < 0:
-            stream.interval_s = None
-        elif interval_us == 0:
-            stream.interval_s = stream.default_s
-        else:
-            stream.interval_s = max(_PHYSICS_DT_S, interval_us / 1e6)
-        stream.next_s = self._t
-        return ACCEPTED
+        changed = self._streams.set_interval(msg_id, interval_us, self._t)
+        return ACCEPTED if changed else FAILED
 
     def _request_message(self, msg_id: int) -> int:
         producer = self._producers.get(msg_id)
         if producer is None:
             if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-                self._send(self._autopilot_version())
+                self._send(telemetry.autopilot_version(self._version()))
                 return ACCEPTED
             return FAILED
         msg = producer(self.vehicle.observe())
@@ -645,16 +604,11 @@ class EmulatedAutopilot:
         return ACCEPTED
 
     def _emit_due(self, now: float) -> None:
-        obs: Observation | None = None
-        for msg_id, stream in self._streams.items():
-            interval = stream.interval_s
-            if interval is None or now + 1e-9 < stream.next_s:
-                continue
-            stream.next_s += interval
-            if stream.next_s <= now:
-                stream.next_s = now + interval
-            if obs is None:
-                obs = self.vehicle.observe()
+        due = self._streams.due(now)
+        if not due:
+            return
+        obs = self.vehicle.observe()
+        for msg_id in due:
             msg = self._producers[msg_id](obs)
             if msg is not None:
                 self._send(msg)
@@ -759,160 +713,27 @@ class EmulatedAutopilot:
     def _handle_data_stream(self, msg: Message, now: float) -> None:
         """REQUEST_DATA_STREAM: ArduPilot only (PX4 ignores it)."""
 
-    # -- telemetry -----------------------------------------------------------
+    # -- telemetry (what the flavours change) -------------------------------
 
     def _heartbeat(self, obs: Observation) -> Message:
-        return mavlink.MAVLink_heartbeat_message(
-            mavlink.MAV_TYPE_QUADROTOR,
+        return telemetry.heartbeat(
             self.AUTOPILOT_TYPE,
             self._base_mode(),
             self.custom_mode,
             self._system_status(),
-            3,
-        )
-
-    def _sys_status(self, obs: Observation) -> Message:
-        health = _SENSORS | (_PREARM if self._prearm_healthy() else 0)
-        return mavlink.MAVLink_sys_status_message(
-            _SENSORS | self._prearm_present(),
-            _SENSORS | self._prearm_present(),
-            health,
-            150,
-            int(obs.voltage_v * 1000),
-            int(min(32767.0, obs.current_a * 100)),
-            round(obs.remaining * 100),
-            0,
-            0,
-            0,
-            0,
-            0,
-            0,
         )
 
     def _prearm_present(self) -> int:
-        return _PREARM
+        return telemetry.PREARM
 
     def _has_fix(self) -> bool:
         return True
 
-    def _gps_raw_int(self, obs: Observation) -> Message:
-        lat, lon, alt = self._global(obs)
-        fix = 3 if self._has_fix() else 1
-        cog = int(math.degrees(math.atan2(obs.v_east_m_s, obs.v_north_m_s)) % 360 * 100)
-        speed = math.hypot(obs.v_north_m_s, obs.v_east_m_s)
-        return mavlink.MAVLink_gps_raw_int_message(
-            int(obs.time_s * 1e6),
-            fix,
-            lat if fix == 3 else 0,
-            lon if fix == 3 else 0,
-            int(alt * 1000) if fix == 3 else 0,
-            80,
-            120,
-            int(speed * 100),
-            cog,
-            10 if fix == 3 else 0,
-        )
-
-    def _attitude(self, obs: Observation) -> Message:
-        return mavlink.MAVLink_attitude_message(
-            self.time_boot_ms,
-            obs.roll_rad,
-            obs.pitch_rad,
-            obs.yaw_rad,
-            obs.roll_rate_rad_s,
-            obs.pitch_rate_rad_s,
-            obs.yaw_rate_rad_s,
-        )
-
     def _local_position_ned(self, obs: Observation) -> Message | None:
-        return mavlink.MAVLink_local_position_ned_message(
-            self.time_boot_ms,
-            obs.north_m,
-            obs.east_m,
-            obs.down_m,
-            obs.v_north_m_s,
-            obs.v_east_m_s,
-            obs.v_down_m_s,
-        )
-
-    def _global(self, obs: Observation) -> tuple[int, int, float]:
-        """Return lat, lon (degE7) and altitude AMSL (m) of an observation."""
-        lat0, lon0, alt0 = self.home
-        lat = lat0 + math.degrees(obs.north_m / _EARTH_RADIUS_M)
-        lon = lon0 + math.degrees(
-            obs.east_m / (_EARTH_RADIUS_M * math.cos(math.radians(lat0)))
-        )
-        return round(lat * 1e7), round(lon * 1e7), alt0 - obs.down_m
+        return telemetry.local_position_ned(obs, self.time_boot_ms)
 
     def _global_position_int(self, obs: Observation) -> Message | None:
-        lat, lon, alt = self._global(obs)
-        return mavlink.MAVLink_global_position_int_message(
-            self.time_boot_ms,
-            lat,
-            lon,
-            round(alt * 1000),
-            round(-obs.down_m * 1000),
-            _int16(obs.v_north_m_s * 100),
-            _int16(obs.v_east_m_s * 100),
-            _int16(obs.v_down_m_s * 100),
-            round(math.degrees(obs.yaw_rad) * 100) % 36000,
-        )
-
-    def _vfr_hud(self, obs: Observation) -> Message:
-        speed = math.hypot(obs.v_north_m_s, obs.v_east_m_s)
-        heading = round(math.degrees(obs.yaw_rad)) % 360
-        throttle = 0 if not self.armed else (10 if obs.on_ground else 35)
-        _, _, alt = self._global(obs)
-        return mavlink.MAVLink_vfr_hud_message(
-            speed, speed, heading, throttle, alt, -obs.v_down_m_s
-        )
-
-    def _battery_status(self, obs: Observation) -> Message:
-        cells = self.vehicle.battery.cells
-        per_cell = int(obs.voltage_v * 1000 / cells)
-        voltages = [per_cell] * cells + [UINT16_MAX] * (10 - cells)
-        return mavlink.MAVLink_battery_status_message(
-            0,
-            mavlink.MAV_BATTERY_FUNCTION_ALL,
-            mavlink.MAV_BATTERY_TYPE_LIPO,
-            _int16(2500),
-            voltages,
-            _int16(obs.current_a * 100),
-            int(self.vehicle.state.used_mah),
-            -1,
-            round(obs.remaining * 100),
-        )
-
-    def _home_position(self, obs: Observation) -> Message:
-        lat, lon, alt = self.home
-        return mavlink.MAVLink_home_position_message(
-            round(lat * 1e7),
-            round(lon * 1e7),
-            round(alt * 1000),
-            0.0,
-            0.0,
-            0.0,
-            [1.0, 0.0, 0.0, 0.0],
-            0.0,
-            0.0,
-            0.0,
-        )
-
-    def _extended_sys_state(self, obs: Observation) -> Message:
-        return mavlink.MAVLink_extended_sys_state_message(
-            mavlink.MAV_VTOL_STATE_UNDEFINED, self._landed_state()
-        )
-
-    def _autopilot_version(self) -> Message:
-        caps = (
-            mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-            | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-            | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-        )
-        return mavlink.MAVLink_autopilot_version_message(
-            caps, self._version(), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0
-        )
+        return telemetry.global_position_int(obs, self.home, self.time_boot_ms)
 
     def _version(self) -> int:
         return 0
@@ -951,10 +772,6 @@ def rotate(forward: float, right: float, yaw_rad: float) -> tuple[float, float]:
     """Rotate a body (forward, right) vector by the yaw into (north, east)."""
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     return forward * c - right * s, forward * s + right * c
-
-
-def _int16(value: float) -> int:
-    return int(max(-32768, min(32767, round(value))))
 
 
 def _param_name(raw: str | bytes) -> str:

@@ -328,11 +328,11 @@ class EmulatedPx4(EmulatedAutopilot):
 
     # -- setpoints -------------------------------------------------------------
 
+    def _takes_setpoint(self, msg: Message) -> bool:
+        return bool(msg.target_system == self.system_id)  # not broadcast
+
     def _handle_setpoint(self, msg: Message, now: float) -> None:
         """MavlinkReceiver::handle_message_set_position_target_local_ned."""
-        if msg.target_system != self.system_id:
-            self.stats["ignored"] += 1
-            return
         frame = msg.coordinate_frame
         if frame not in (FRAME_LOCAL_NED, FRAME_BODY_NED):
             self._text(
