@@ -356,17 +356,17 @@ def test_rc_override_only_from_the_gcs_and_it_expires() -> None:
     rig = copter()
     rig.run(1.0)
     rig.rc(MID, MID, 1700, MID, source_system=42)
-    assert rig.copter.rc(3) == 1000
+    assert rig.copter.radio.pwm(3) == 1000
     rig.rc(MID, MID, 1700, MID)
-    assert rig.copter.rc(3) == 1700
+    assert rig.copter.radio.pwm(3) == 1700
     rig.run(2.9)
-    assert rig.copter.rc(3) == 1700
+    assert rig.copter.radio.pwm(3) == 1700
     rig.run(0.2)
-    assert rig.copter.rc(3) == 1000
+    assert rig.copter.radio.pwm(3) == 1000
     rig.rc(MID, MID, 1700, MID)
     rig.rc(0, 65535, 0, 65535)
-    assert rig.copter.rc(3) == 1000
-    assert rig.copter.rc(2) == MID
+    assert rig.copter.radio.pwm(3) == 1000
+    assert rig.copter.radio.pwm(2) == MID
 
 
 def test_land_descends_slowly_and_disarms_after_touchdown() -> None:

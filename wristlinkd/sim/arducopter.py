@@ -81,7 +81,7 @@ from wristlinkd.sim.physics import (
     VelocityDemand,
     wrap_pi,
 )
-from wristlinkd.sim.telemetry import UINT16_MAX
+from wristlinkd.sim.radio import Radio
 
 __all__ = [
     "ARDUPILOT_FORCE_ARM",
@@ -145,9 +145,6 @@ _FLIP_TIMEOUT_S = 2.5
 _FLIP_RECOVERY_RAD = math.radians(5.0)
 #: The attitude controller's roll acceleration limit while recovering.
 _FLIP_ACCEL_RAD_S2 = math.radians(190.0)
-
-#: The radio's idle input in SITL: sticks centred, throttle down.
-_RC_IDLE = (1500, 1500, 1000, 1500, 1500, 1500, 1500, 1500)
 
 _NEEDS_POSITION = {CopterMode.GUIDED, CopterMode.LOITER, CopterMode.BRAKE}
 _ARMABLE = {
@@ -235,7 +232,7 @@ class EmulatedArduCopter(EmulatedAutopilot):
         self._yaw_target: float | None = None
         self._last_setpoint_s = -math.inf
         self._takeoff_height_m = 0.0
-        self._rc_override: dict[int, tuple[int, float]] = {}
+        self.radio = Radio(self.param, lambda: self._t, vehicle.dynamics.hover_throttle)
         self._thr_low_since_s: float | None = None
         self._flip_stage = _FlipStage.START
         self._flip_dir = 1.0
@@ -331,81 +328,13 @@ class EmulatedArduCopter(EmulatedAutopilot):
 
     # -- RC --------------------------------------------------------------------
 
-    def rc(self, channel: int) -> int:
-        """Return the effective PWM of an RC channel (1-based): override or radio."""
-        timeout = self.param("RC_OVERRIDE_TIME")
-        held = self._rc_override.get(channel)
-        if held is not None and timeout != 0:
-            value, since = held
-            if timeout < 0 or self._t - since < timeout:
-                return value
-        return _RC_IDLE[channel - 1] if channel <= len(_RC_IDLE) else 0
-
     def _handle_rc_override(self, msg: Message, now: float) -> None:
         if msg.get_srcSystem() != int(self.param("SYSID_MYGCS")):
             self.stats["ignored"] += 1
             return
         if not self._for_me(msg.target_system, msg.target_component):
             return
-        for ch in range(1, 19):
-            value = getattr(msg, f"chan{ch}_raw", UINT16_MAX)
-            if ch <= 8:
-                if value == UINT16_MAX:
-                    continue
-                if value == 0:
-                    self._rc_override.pop(ch, None)
-                    continue
-            else:
-                if value in (0, UINT16_MAX):
-                    continue
-                if value == UINT16_MAX - 1:
-                    self._rc_override.pop(ch, None)
-                    continue
-            self._rc_override[ch] = (int(value), now)
-
-    def _stick(self, channel: int) -> float:
-        """Return a centred stick in -1..1 after the 20 us dead zone."""
-        offset = self.rc(channel) - 1500
-        dz = 20
-        if abs(offset) <= dz:
-            return 0.0
-        span = 500 - dz
-        value = (offset - math.copysign(dz, offset)) / span
-        return max(-1.0, min(1.0, value))
-
-    def _throttle_in(self) -> float:
-        """Return the throttle stick as ArduPilot's control_in, 0..1000."""
-        return max(0.0, min(1000.0, float(self.rc(3) - 1000)))
-
-    def _throttle_zero(self) -> bool:
-        return self._throttle_in() <= 30.0
-
-    def _pilot_climb_m_s(self) -> float:
-        """Return get_pilot_desired_climb_rate (m/s, up positive)."""
-        thr = self._throttle_in()
-        mid = 500.0
-        dz = self.param("THR_DZ")
-        up = self.param("PILOT_SPEED_UP") / 100.0
-        down = self.param("PILOT_SPEED_DN") / 100.0 or up
-        if thr < mid - dz:
-            return down * (thr - (mid - dz)) / (mid - dz)
-        if thr > mid + dz:
-            return up * (thr - (mid + dz)) / (1000.0 - (mid + dz))
-        return 0.0
-
-    def _pilot_throttle(self) -> float:
-        """Return get_pilot_desired_throttle: mid stick is the hover throttle."""
-        thr = self._throttle_in() / 1000.0
-        hover = self.vehicle.dynamics.hover_throttle
-        if thr <= 0.5:
-            return thr / 0.5 * hover
-        return hover + (thr - 0.5) / 0.5 * (1.0 - hover)
-
-    def _pilot_lean(self) -> tuple[float, float, float]:
-        """Return (roll, pitch, yaw rate) the sticks ask for."""
-        angle_max = math.radians(self.param("ANGLE_MAX") / 100.0)
-        yaw_rate = math.radians(202.5) * self._stick(4)
-        return angle_max * self._stick(1), angle_max * self._stick(2), yaw_rate
+        self.radio.override(msg, now)
 
     # -- commands --------------------------------------------------------------
 
@@ -473,9 +402,9 @@ class EmulatedArduCopter(EmulatedAutopilot):
             return "Arm: Need Position Estimate"
         if self.mode not in _ARMABLE:
             return "Arm: Mode not armable"
-        if self.mode in _MANUAL_THROTTLE and not self._throttle_zero():
+        if self.mode in _MANUAL_THROTTLE and not self.radio.throttle_zero():
             return "Arm: Throttle too high"
-        if self.mode not in _MANUAL_THROTTLE and self._pilot_climb_m_s() > 0.0:
+        if self.mode not in _MANUAL_THROTTLE and self.radio.climb_rate_m_s() > 0.0:
             return "Arm: Throttle too high"
         return None
 
@@ -598,17 +527,17 @@ class EmulatedArduCopter(EmulatedAutopilot):
         if mode == CopterMode.GUIDED:
             return self._guided_demand(now)
         if mode in (CopterMode.ALT_HOLD, CopterMode.STABILIZE, CopterMode.ACRO):
-            roll, pitch, yaw_rate = self._pilot_lean()
+            roll, pitch, yaw_rate = self.radio.lean()
             if mode == CopterMode.ALT_HOLD:
-                return LeanDemand(roll, pitch, yaw_rate, -self._pilot_climb_m_s())
-            return LeanDemand(roll, pitch, yaw_rate, throttle=self._pilot_throttle())
+                return LeanDemand(roll, pitch, yaw_rate, -self.radio.climb_rate_m_s())
+            return LeanDemand(roll, pitch, yaw_rate, throttle=self.radio.throttle())
         if mode == CopterMode.LOITER:
             speed = 12.5
-            fwd = -self._stick(2) * speed
-            right = self._stick(1) * speed
+            fwd = -self.radio.stick(2) * speed
+            right = self.radio.stick(1) * speed
             vn, ve = rotate(fwd, right, s.yaw_rad)
-            yaw_rate = math.radians(202.5) * self._stick(4)
-            return VelocityDemand(vn, ve, -self._pilot_climb_m_s(), yaw_rate)
+            yaw_rate = self.radio.yaw_rate_rad_s()
+            return VelocityDemand(vn, ve, -self.radio.climb_rate_m_s(), yaw_rate)
         if mode == CopterMode.LAND:
             if self.landed:
                 return VelocityDemand(0.0, 0.0, 0.0, 0.0)
@@ -686,28 +615,28 @@ class EmulatedArduCopter(EmulatedAutopilot):
             return False
         if (
             self.mode in (CopterMode.ACRO, CopterMode.STABILIZE)
-            and self._throttle_zero()
+            and self.radio.throttle_zero()
         ):
             return False
-        if abs(self._stick(1)) * 4500 >= 4000:
+        if abs(self.radio.stick(1)) * 4500 >= 4000:
             return False
         if not self.armed or self.landed:
             return False
         self._flip_from = self.mode
         self._flip_stage = _FlipStage.START
         self._flip_started_s = now
-        self._flip_dir = 1.0 if self._stick(1) >= 0.0 else -1.0
+        self._flip_dir = 1.0 if self.radio.stick(1) >= 0.0 else -1.0
         return True
 
     def _flip_demand(self, now: float) -> Demand:
         roll = self.vehicle.state.roll_rad
         if (
             not self.armed
-            or abs(self._stick(1)) * 4500 >= 4000
+            or abs(self.radio.stick(1)) * 4500 >= 4000
             or now - self._flip_started_s > _FLIP_TIMEOUT_S
         ):
             self._flip_stage = _FlipStage.ABANDON
-        throttle = self._pilot_throttle()
+        throttle = self.radio.throttle()
         angle = roll * self._flip_dir
         rate = _FLIP_RATE_RAD_S * self._flip_dir
         stage = self._flip_stage
@@ -741,7 +670,7 @@ class EmulatedArduCopter(EmulatedAutopilot):
             return
         # Copter::auto_disarm_check: landed with the throttle low for DISARM_DELAY.
         delay = self.param("DISARM_DELAY")
-        thr_low = self._throttle_zero()
+        thr_low = self.radio.throttle_zero()
         if not (self.landed and thr_low) or delay <= 0:
             self._thr_low_since_s = now
             return
