@@ -216,7 +216,7 @@ class EmulatedArduCopter(EmulatedAutopilot):
         super().__init__(settings, vehicle, now)
         self.params["SYSID_THISMAV"].value = float(settings.system_id)
         # 4.7 renamed SYSID_MYGCS to MAV_GCS_SYSID: both names, one value.
-        self.params["MAV_GCS_SYSID"] = self.params["SYSID_MYGCS"]
+        self.params.alias("MAV_GCS_SYSID", of="SYSID_MYGCS")
         self._producers[mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT] = self._ekf_status
         self._producers[mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED] = (
             self._position_target

@@ -36,6 +36,7 @@ from typing import Any, ClassVar
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from wristlinkd.sim import telemetry
+from wristlinkd.sim.params import Parameters
 from wristlinkd.sim.physics import (
     Demand,
     Observation,
@@ -51,7 +52,6 @@ __all__ = [
     "EmulatedAutopilot",
     "Flavour",
     "Message",
-    "Param",
     "rotate",
 ]
 
@@ -160,14 +160,6 @@ class Command:
     source_component: int
 
 
-@dataclass(slots=True)
-class Param:
-    """One parameter: its value and its MAV_PARAM_TYPE."""
-
-    value: float
-    type: int
-
-
 class EmulatedAutopilot:
     """The behaviour both flavours share; subclasses fill in the firmware."""
 
@@ -179,6 +171,8 @@ class EmulatedAutopilot:
     #: Telemetry rates (Hz) before any SET_MESSAGE_INTERVAL; None: off.
     DEFAULT_RATES_HZ: ClassVar[Mapping[int, float | None]]
     PARAMS: ClassVar[Mapping[str, tuple[float, int]]]
+    #: Integer parameters bytewise in PARAM_VALUE's float (PX4), else converted.
+    PARAM_INTS_BYTEWISE: ClassVar[bool] = False
     #: The result a refused command carries by default (arming and
     #: disarming refused too).
     REFUSAL: ClassVar[int]
@@ -210,9 +204,7 @@ class EmulatedAutopilot:
             else settings.ready_delay_s
         )
         self.home = settings.home or self.HOME
-        self.params: dict[str, Param] = {
-            name: Param(value, kind) for name, (value, kind) in self.PARAMS.items()
-        }
+        self.params = Parameters(self.PARAMS, bytewise_ints=self.PARAM_INTS_BYTEWISE)
         for name, value in settings.params.items():
             if name not in self.params:
                 raise ValueError(f"unknown parameter {name!r} for {self.FLAVOUR}")
@@ -441,12 +433,6 @@ class EmulatedAutopilot:
     def _prearm_healthy(self) -> bool:
         return self.ready
 
-    def _encode_param(self, p: Param) -> float:
-        return p.value
-
-    def _decode_param(self, p: Param, wire: float) -> float:
-        return wire
-
     # -- shared machinery --------------------------------------------------
 
     def _handlers(self) -> dict[int, Callable[[Message, float], None]]:
@@ -480,6 +466,10 @@ class EmulatedAutopilot:
 
     def _send(self, msg: Message) -> None:
         self._outbox.append(msg)
+
+    def _send_if(self, msg: Message | None) -> None:
+        if msg is not None:
+            self._outbox.append(msg)
 
     def _text(self, severity: int, text: str) -> None:
         """Queue a STATUSTEXT; longer than 50 characters, in MAVLink 2 chunks.
@@ -673,42 +663,18 @@ class EmulatedAutopilot:
 
     # -- params --------------------------------------------------------------
 
-    def _param_value(self, name: str) -> Message:
-        names = list(self.params)
-        p = self.params[name]
-        return mavlink.MAVLink_param_value_message(
-            name.encode(), self._encode_param(p), p.type, len(names), names.index(name)
-        )
-
     def _handle_param_list(self, msg: Message, now: float) -> None:
-        if not self._for_me(msg.target_system, msg.target_component):
-            return
-        for name in self.params:
-            self._send(self._param_value(name))
+        if self._for_me(msg.target_system, msg.target_component):
+            for name in self.params:
+                self._send(self.params.value_message(name))
 
     def _handle_param_read(self, msg: Message, now: float) -> None:
-        if not self._for_me(msg.target_system, msg.target_component):
-            return
-        names = list(self.params)
-        name = _param_name(msg.param_id)
-        if msg.param_index >= 0:
-            if msg.param_index < len(names):
-                self._send(self._param_value(names[msg.param_index]))
-            return
-        if name in self.params:
-            self._send(self._param_value(name))
+        if self._for_me(msg.target_system, msg.target_component):
+            self._send_if(self.params.read(msg.param_id, msg.param_index))
 
     def _handle_param_set(self, msg: Message, now: float) -> None:
-        if not self._for_me(msg.target_system, msg.target_component):
-            return
-        name = _param_name(msg.param_id)
-        p = self.params.get(name)
-        if p is None:
-            return
-        value = self._decode_param(p, float(msg.param_value))
-        if math.isfinite(value):
-            p.value = value
-        self._send(self._param_value(name))
+        if self._for_me(msg.target_system, msg.target_component):
+            self._send_if(self.params.write(msg.param_id, float(msg.param_value)))
 
     def _handle_data_stream(self, msg: Message, now: float) -> None:
         """REQUEST_DATA_STREAM: ArduPilot only (PX4 ignores it)."""
@@ -772,9 +738,3 @@ def rotate(forward: float, right: float, yaw_rad: float) -> tuple[float, float]:
     """Rotate a body (forward, right) vector by the yaw into (north, east)."""
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     return forward * c - right * s, forward * s + right * c
-
-
-def _param_name(raw: str | bytes) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", errors="replace")
-    return raw.split("\x00", 1)[0]

@@ -22,7 +22,6 @@ SET_MESSAGE_INTERVAL refused for HEARTBEAT; SET_MODE acked as DO_SET_MODE
 from __future__ import annotations
 
 import math
-import struct
 from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import IntEnum
@@ -60,7 +59,6 @@ from wristlinkd.sim.emulator import (
     EmulatedAutopilot,
     Flavour,
     Message,
-    Param,
     rotate,
 )
 from wristlinkd.sim.physics import (
@@ -141,6 +139,7 @@ class EmulatedPx4(EmulatedAutopilot):
     FORCE_ARM_CODE = float(FORCE_ARM_DISARM)
     DISARM_IN_AIR_TEXT = "Disarming denied: not landed"
     SET_MODE_ACK = mavlink.MAV_CMD_DO_SET_MODE
+    PARAM_INTS_BYTEWISE = True
     #: PX4 keeps HEARTBEAT at 1 Hz.
     FIXED_RATE = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT})
     #: Touchdown to landed: LNDMC_TRIG_TIME (1 s) through the detector's
@@ -227,18 +226,6 @@ class EmulatedPx4(EmulatedAutopilot):
 
     def _version(self) -> int:
         return (1 << 24) | (14 << 16) | (0 << 8) | 0xFF
-
-    def _encode_param(self, p: Param) -> float:
-        if p.type == PARAM_INT32:  # PX4 sends integers bytewise in the float
-            result: float = struct.unpack("<f", struct.pack("<i", int(p.value)))[0]
-            return result
-        return p.value
-
-    def _decode_param(self, p: Param, wire: float) -> float:
-        if p.type == PARAM_INT32:
-            result: int = struct.unpack("<i", struct.pack("<f", wire))[0]
-            return float(result)
-        return wire
 
     def _taking_off(self) -> bool:
         return self.mode == Px4Mode.AUTO_TAKEOFF
