@@ -43,6 +43,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from wristlinkd.adapters.vehicle.transport import Transport, open_transport
+from wristlinkd.core.clock import Clock
 from wristlinkd.core.endpoints import Endpoint, HostPort, Scheme
 from wristlinkd.sim import make_autopilot, make_vehicle
 from wristlinkd.sim.emulator import AutopilotSettings, EmulatedAutopilot, Flavour
@@ -84,7 +85,7 @@ class Direction:
 class SimClock:
     """Simulated seconds from a wall clock, ``speedup`` times faster."""
 
-    def __init__(self, wall: Callable[[], float], speedup: float = 1.0) -> None:
+    def __init__(self, wall: Clock, speedup: float = 1.0) -> None:
         """Start at simulated 0 now."""
         self._wall = wall
         self._wall0 = wall()
@@ -195,7 +196,7 @@ class SimPeer:
         options: SimOptions,
         *,
         out: Callable[[str], None] = print,
-        wall: Callable[[], float] | None = None,
+        wall: Clock | None = None,
     ) -> None:
         """Prepare (nothing is opened until :meth:`run`)."""
         self.options = options
