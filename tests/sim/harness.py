@@ -187,3 +187,28 @@ class Rig:
         found = self.sent(kind)
         assert found, f"no {kind} sent"
         return found[-1]
+
+
+def arducopter_hovering(height_m: float = 5.0, **kw: Any) -> Rig:
+    """Return an ArduCopter in GUIDED, armed, hovering still at ``height_m``."""
+    rig = Rig.make(Flavour.ARDUPILOT, **kw)
+    rig.run(1.0)
+    assert rig.set_mode(1, 4) == M.MAV_RESULT_ACCEPTED  # GUIDED
+    assert rig.arm() == M.MAV_RESULT_ACCEPTED
+    takeoff = rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, height_m)
+    assert takeoff == M.MAV_RESULT_ACCEPTED
+    rig.run_until(lambda: rig.copter.guided == "position", 30.0)
+    rig.run(3.0)
+    return rig
+
+
+def px4_offboard_hovering(height_m: float = 4.0, **kw: Any) -> Rig:
+    """Return a PX4 in OFFBOARD, armed, hovering at about ``height_m``."""
+    rig = Rig.make(Flavour.PX4, **kw)
+    rig.run(1.0)
+    rig.run(1.5, rig.streaming())
+    assert rig.set_mode(1, 6) == M.MAV_RESULT_ACCEPTED  # OFFBOARD
+    assert rig.arm() == M.MAV_RESULT_ACCEPTED
+    rig.run_until(lambda: rig.state.height_m >= height_m, 30.0, rig.streaming(vz=-1.0))
+    rig.run(4.0, rig.streaming())
+    return rig

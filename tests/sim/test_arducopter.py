@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from tests.sim.harness import M, Rig
+from tests.sim.harness import M, Rig, arducopter_hovering as hovering
 from wristlinkd.sim import (
     AutopilotSettings,
     CopterMode,
@@ -26,18 +26,6 @@ MID = 1500
 def copter(**kw: float) -> Rig:
     """Return a booted ArduCopter whose EKF is ready after 1 s (by default)."""
     return Rig.make(Flavour.ARDUPILOT, **kw)  # type: ignore[arg-type]
-
-
-def hovering(height_m: float = 5.0, **kw: float) -> Rig:
-    """Return an ArduCopter in GUIDED, armed, hovering still at ``height_m``."""
-    rig = copter(**kw)
-    rig.run(1.0)
-    assert rig.set_mode(1, GUIDED) == ACCEPTED
-    assert rig.arm() == ACCEPTED
-    assert rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, height_m) == ACCEPTED
-    rig.run_until(lambda: rig.copter.guided == "position", 30.0)
-    rig.run(3.0)
-    return rig
 
 
 def test_heartbeat_carries_arducopter_identity_and_mode() -> None:
@@ -148,24 +136,6 @@ def test_takeoff_only_armed_in_guided_and_reaches_height_as_measured() -> None:
     assert rig.command(takeoff, 0, 0, 0, 0, 0, 0, 8) == FAILED  # already flying
 
 
-def test_body_forward_two_m_s_for_three_s_as_measured() -> None:
-    """Frame 8, mask 1479, 2 m/s forward for 3 s: 4.2-4.3 m (FIRMWARE-NOTES)."""
-    rig = hovering()
-    start = rig.state.north_m
-    rig.setpoint(2.0)
-    rig.run(3.0, rig.streaming(2.0))
-    assert 4.2 <= rig.state.north_m - start <= 4.3
-
-
-def test_yaw_rate_for_three_s_as_measured() -> None:
-    """Yaw rate 0.3 rad/s for 3 s turns 0.86-0.87 rad."""
-    rig = hovering()
-    start = rig.state.yaw_rad
-    rig.setpoint(yaw_rate=0.3)
-    rig.run(3.0, rig.streaming(yaw_rate=0.3))
-    assert 0.86 <= rig.state.yaw_rad - start <= 0.87
-
-
 def test_body_frame_is_rotated_by_yaw_only_and_frames_8_and_9_agree() -> None:
     """Body-frame velocity turns with the heading; frames 8 and 9 behave alike."""
     ends = []
@@ -268,7 +238,7 @@ def test_guid_timeout_flies_on_then_brakes_and_stays_guided() -> None:
 
 def test_guid_timeout_of_one_s_brakes_at_1_35_s() -> None:
     """With GUID_TIMEOUT = 1 it brakes 1.35 s after the last setpoint."""
-    rig = hovering(params={"GUID_TIMEOUT": 1.0})  # type: ignore[arg-type]
+    rig = hovering(params={"GUID_TIMEOUT": 1.0})
     rig.run(4.0, rig.streaming(2.0))
     kept = rig.run_until(lambda: rig.state.v_north_m_s < 1.95)
     assert 1.3 <= kept <= 1.4

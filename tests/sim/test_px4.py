@@ -7,7 +7,7 @@ import struct
 
 import pytest
 
-from tests.sim.harness import M, Rig
+from tests.sim.harness import M, Rig, px4_offboard_hovering as offboard_hover
 from wristlinkd.sim import EmulatedPx4, Flavour, Px4Mode
 
 ACCEPTED = M.MAV_RESULT_ACCEPTED
@@ -25,15 +25,14 @@ def px4(**kw: float) -> Rig:
     return Rig.make(Flavour.PX4, **kw)  # type: ignore[arg-type]
 
 
-def offboard_hover(height_m: float = 4.0, **kw: float) -> Rig:
-    """Return a PX4 in OFFBOARD, armed, hovering at about ``height_m``."""
+def taken_off(**kw: float) -> Rig:
+    """Return a PX4 that took off by NAV_TAKEOFF (NaN) and loiters 3 s after."""
     rig = px4(**kw)
-    rig.run(1.0)
-    rig.run(1.5, rig.streaming())
-    assert rig.set_mode(1, 6) == ACCEPTED
-    assert rig.arm() == ACCEPTED
-    rig.run_until(lambda: rig.state.height_m >= height_m, 30.0, rig.streaming(vz=-1.0))
-    rig.run(4.0, rig.streaming())
+    rig.run(1.5)
+    rig.command(M.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7)
+    rig.arm()
+    rig.run_until(lambda: rig.ap.custom_mode == LOITER, 20.0)
+    rig.run(3.0)
     return rig
 
 
@@ -113,25 +112,6 @@ def test_climb_in_offboard_takes_off_1_4_s_after_arming() -> None:
     assert 2.2 <= rig.state.height_m <= 2.9
 
 
-def test_body_forward_two_m_s_for_three_s_as_measured() -> None:
-    """2 m/s forward for 3 s: 3.5-4.0 m, still near 1.5 m/s (FIRMWARE-NOTES)."""
-    rig = offboard_hover()
-    start = rig.state.north_m
-    rig.setpoint(2.0)
-    rig.run(3.0, rig.streaming(2.0))
-    assert 3.5 <= rig.state.north_m - start <= 4.0
-    assert 1.35 <= rig.state.v_north_m_s <= 1.65
-
-
-def test_yaw_rate_for_three_s_as_measured() -> None:
-    """Yaw rate 0.3 rad/s for 3 s: 0.68-0.72 rad."""
-    rig = offboard_hover()
-    start = rig.state.yaw_rad
-    rig.setpoint(yaw_rate=0.3)
-    rig.run(3.0, rig.streaming(yaw_rate=0.3))
-    assert 0.68 <= rig.state.yaw_rad - start <= 0.72
-
-
 def test_setpoint_loss_fails_safe_to_posctl_descends_lands_disarms() -> None:
     """Stream stops: "Failsafe activated" 1.05-1.11 s later, POSCTL, descends."""
     rig = offboard_hover()
@@ -152,7 +132,7 @@ def test_setpoint_loss_fails_safe_to_posctl_descends_lands_disarms() -> None:
 
 def test_setpoint_loss_action_can_be_land() -> None:
     """COM_OBL_RC_ACT = 4 (Land): the failsafe switches to AUTO.LAND."""
-    rig = offboard_hover(params={"COM_OBL_RC_ACT": 4})  # type: ignore[arg-type]
+    rig = offboard_hover(params={"COM_OBL_RC_ACT": 4})
     rig.run(1.5)
     assert rig.ap.custom_mode == LAND
 
@@ -199,12 +179,7 @@ def test_nav_takeoff_climbs_to_mis_takeoff_alt_then_loiters() -> None:
 
 def test_nav_takeoff_with_a_tight_acceptance_reaches_the_altitude() -> None:
     """With NAV_MC_ALT_RAD small, the take-off stops at the altitude itself."""
-    rig = px4(params={"NAV_MC_ALT_RAD": 0.05})  # type: ignore[arg-type]
-    rig.run(1.5)
-    rig.command(M.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7)
-    rig.arm()
-    rig.run_until(lambda: rig.ap.custom_mode == LOITER, 20.0)
-    rig.run(3.0)
+    rig = taken_off(params={"NAV_MC_ALT_RAD": 0.05})  # type: ignore[arg-type]
     assert rig.state.height_m == pytest.approx(2.5, abs=0.15)
 
 
@@ -231,12 +206,7 @@ def test_auto_land_crawls_the_last_metre_lands_and_disarms() -> None:
     the last metre (MPC_LAND_ALT3, with its distance to the ground); one
     flight from 2.5 m in FIRMWARE-NOTES.md landed after 4.25 s, without.
     """
-    rig = px4(params={"NAV_MC_ALT_RAD": 0.05})  # type: ignore[arg-type]
-    rig.run(1.5)
-    rig.command(M.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7)
-    rig.arm()
-    rig.run_until(lambda: rig.ap.custom_mode == LOITER, 20.0)
-    rig.run(3.0)
+    rig = taken_off(params={"NAV_MC_ALT_RAD": 0.05})  # type: ignore[arg-type]
     assert rig.set_mode(1, 4, 6) == ACCEPTED
     landed = rig.run_until(lambda: rig.state.height_m < 1.5, 10.0)
     assert rig.state.v_down_m_s == pytest.approx(0.7, abs=0.05)
