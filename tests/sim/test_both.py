@@ -16,8 +16,10 @@ HOVERING = {"ardupilot": arducopter_hovering, "px4": px4_offboard_hovering}
 def test_body_forward_two_m_s_for_three_s_as_measured(
     firmware: str, low_m: float, high_m: float, speed_m_s: tuple[float, float] | None
 ) -> None:
-    """Frame 8, mask 1479, 2 m/s forward for 3 s: ArduCopter 4.2-4.3 m, PX4
-    3.5-4.0 m and still near 1.5 m/s."""
+    """Fly 2 m/s body-forward (frame 8, mask 1479) for 3 s from a hover.
+
+    ArduCopter covers 4.2-4.3 m; PX4 3.5-4.0 m and is still near 1.5 m/s.
+    """
     rig = HOVERING[firmware]()
     start = rig.state.north_m
     rig.setpoint(2.0)
@@ -34,7 +36,7 @@ def test_body_forward_two_m_s_for_three_s_as_measured(
 def test_yaw_rate_for_three_s_as_measured(
     firmware: str, low_rad: float, high_rad: float
 ) -> None:
-    """Yaw rate 0.3 rad/s for 3 s: ArduCopter 0.86-0.87 rad, PX4 0.68-0.72 rad."""
+    """Turn at 0.3 rad/s for 3 s: ArduCopter 0.86-0.87 rad, PX4 0.68-0.72 rad."""
     rig = HOVERING[firmware]()
     start = rig.state.yaw_rad
     rig.setpoint(yaw_rate=0.3)

@@ -20,6 +20,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from wristlinkd.sim.physics import Observation
 
 __all__ = [
+    "PREARM",
+    "UINT16_MAX",
+    "Home",
+    "Message",
     "Streams",
     "attitude",
     "autopilot_version",
