@@ -104,17 +104,17 @@ class Px4Mode(IntEnum):
             return None
 
 
-_PX4_MANUAL = {Px4Mode.MANUAL, Px4Mode.ALTCTL, Px4Mode.POSCTL, Px4Mode.STABILIZED}
-_PX4_AUTO = {Px4Mode.AUTO_TAKEOFF, Px4Mode.AUTO_LOITER, Px4Mode.AUTO_LAND}
+_MANUAL_MODES = {Px4Mode.MANUAL, Px4Mode.ALTCTL, Px4Mode.POSCTL, Px4Mode.STABILIZED}
+_AUTO_MODES = {Px4Mode.AUTO_TAKEOFF, Px4Mode.AUTO_LOITER, Px4Mode.AUTO_LAND}
 #: After "Failsafe activated": PX4 notices the loss this long after COM_OF_LOSS_T.
-_PX4_FAILSAFE_LATENCY_S = 0.06
+_FAILSAFE_LATENCY_S = 0.06
 #: After an offboard-loss failsafe, setpoints this long bring OFFBOARD back.
-_PX4_RESTORE_S = 0.3
+_RESTORE_S = 0.3
 _NAN = float("nan")
 
 
 @dataclass(slots=True)
-class _Px4Setpoint:
+class _Setpoint:
     """An offboard setpoint: NaN marks what the type_mask ignores."""
 
     x: float = _NAN
@@ -186,7 +186,7 @@ class EmulatedPx4(EmulatedAutopilot):
         self.params["MAV_SYS_ID"].value = float(settings.system_id)
         self.mode = Px4Mode.AUTO_LOITER
         self.failsafe = False
-        self._setpoint_value = _Px4Setpoint()
+        self._setpoint_value = _Setpoint()
         self._last_setpoint_s = -math.inf
         self._stream_since_s = -math.inf
         self._offboard_failsafe = False
@@ -208,7 +208,7 @@ class EmulatedPx4(EmulatedAutopilot):
         base = FLAG_CUSTOM
         if self.armed:
             base |= FLAG_ARMED
-        if self.mode in _PX4_AUTO or self.mode == Px4Mode.OFFBOARD:
+        if self.mode in _AUTO_MODES or self.mode == Px4Mode.OFFBOARD:
             base |= FLAG_AUTO | FLAG_STABILIZE | FLAG_GUIDED
         elif self.mode == Px4Mode.POSCTL:
             base |= FLAG_MANUAL | FLAG_STABILIZE | FLAG_GUIDED
@@ -264,7 +264,7 @@ class EmulatedPx4(EmulatedAutopilot):
             if mode == Px4Mode.OFFBOARD and not self.offboard_signal:
                 self._text(CRITICAL, "Switching to Offboard is currently not possible")
                 return TEMPORARILY_REJECTED
-            if mode in _PX4_MANUAL:
+            if mode in _MANUAL_MODES:
                 self._text(CRITICAL, "No manual control input")
                 return TEMPORARILY_REJECTED
         self._enter(mode)
@@ -272,7 +272,7 @@ class EmulatedPx4(EmulatedAutopilot):
 
     def _enter(self, mode: Px4Mode) -> None:
         self.mode = mode
-        self.failsafe = self.failsafe and mode in _PX4_MANUAL
+        self.failsafe = self.failsafe and mode in _MANUAL_MODES
         # AUTO.LOITER holds, AUTO.LAND lands, where the vehicle can stop
         # (PX4 SITL lands where it is, not at the take-off point).
         if mode in (Px4Mode.AUTO_LOITER, Px4Mode.AUTO_LAND):
@@ -287,7 +287,7 @@ class EmulatedPx4(EmulatedAutopilot):
             return "Arming denied: resolve system health failures"
         if self.mode == Px4Mode.OFFBOARD and not self.offboard_signal:
             return "Arming denied: no offboard setpoint stream"
-        if self.mode in _PX4_MANUAL:
+        if self.mode in _MANUAL_MODES:
             return "Arming denied: No manual control input"
         if self.mode == Px4Mode.AUTO_LAND:
             return "Arming denied: mode does not allow arming"
@@ -328,7 +328,7 @@ class EmulatedPx4(EmulatedAutopilot):
             )
             return
         mask = msg.type_mask
-        sp = _Px4Setpoint()
+        sp = _Setpoint()
         s = self.vehicle.state
 
         def pick(bit: int, value: float) -> float:
@@ -465,14 +465,14 @@ class EmulatedPx4(EmulatedAutopilot):
             self.mode == Px4Mode.OFFBOARD
             and not self.failsafe
             and now - self._last_setpoint_s
-            > self.param("COM_OF_LOSS_T") + _PX4_FAILSAFE_LATENCY_S
+            > self.param("COM_OF_LOSS_T") + _FAILSAFE_LATENCY_S
         ):
             self._offboard_lost()
         elif (
             self._offboard_failsafe
             and self.failsafe
             and self.offboard_signal
-            and now - self._stream_since_s >= _PX4_RESTORE_S
+            and now - self._stream_since_s >= _RESTORE_S
         ):
             # The failsafe clears once setpoints stream again and PX4 goes
             # back to OFFBOARD by itself (measured on PX4 v1.14 SITL: in
