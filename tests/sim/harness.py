@@ -9,10 +9,10 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from wristlinkd.sim.autopilot import (
-    ArduCopter,
-    Autopilot,
+from wristlinkd.sim import (
     AutopilotSettings,
+    EmulatedArduCopter,
+    EmulatedAutopilot,
     Flavour,
     make_autopilot,
     make_vehicle,
@@ -42,7 +42,7 @@ GCS_SYSID = 255
 class Rig:
     """An autopilot, its vehicle, a GCS-side codec, and everything it sent."""
 
-    ap: Autopilot
+    ap: EmulatedAutopilot
     t: float = 0.0
     out: list[Any] = field(default_factory=list)
     gcs: Any = None
@@ -71,9 +71,9 @@ class Rig:
         return rig
 
     @property
-    def copter(self) -> ArduCopter:
+    def copter(self) -> EmulatedArduCopter:
         """Return the autopilot as ArduCopter (for its own attributes)."""
-        assert isinstance(self.ap, ArduCopter)
+        assert isinstance(self.ap, EmulatedArduCopter)
         return self.ap
 
     @property
@@ -187,3 +187,28 @@ class Rig:
         found = self.sent(kind)
         assert found, f"no {kind} sent"
         return found[-1]
+
+
+def arducopter_hovering(height_m: float = 5.0, **kw: Any) -> Rig:
+    """Return an ArduCopter in GUIDED, armed, hovering still at ``height_m``."""
+    rig = Rig.make(Flavour.ARDUPILOT, **kw)
+    rig.run(1.0)
+    assert rig.set_mode(1, 4) == M.MAV_RESULT_ACCEPTED  # GUIDED
+    assert rig.arm() == M.MAV_RESULT_ACCEPTED
+    takeoff = rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, height_m)
+    assert takeoff == M.MAV_RESULT_ACCEPTED
+    rig.run_until(lambda: rig.copter.guided == "position", 30.0)
+    rig.run(3.0)
+    return rig
+
+
+def px4_offboard_hovering(height_m: float = 4.0, **kw: Any) -> Rig:
+    """Return a PX4 in OFFBOARD, armed, hovering at about ``height_m``."""
+    rig = Rig.make(Flavour.PX4, **kw)
+    rig.run(1.0)
+    rig.run(1.5, rig.streaming())
+    assert rig.set_mode(1, 6) == M.MAV_RESULT_ACCEPTED  # OFFBOARD
+    assert rig.arm() == M.MAV_RESULT_ACCEPTED
+    rig.run_until(lambda: rig.state.height_m >= height_m, 30.0, rig.streaming(vz=-1.0))
+    rig.run(4.0, rig.streaming())
+    return rig

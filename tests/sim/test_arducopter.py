@@ -6,17 +6,16 @@ import math
 
 import pytest
 
-from tests.sim.harness import M, Rig
-from wristlinkd.sim.autopilot import (
-    ECHO_MASK_POSITION,
-    ECHO_MASK_VELOCITY,
-    ArduCopter,
+from tests.sim.harness import M, Rig, arducopter_hovering as hovering
+from wristlinkd.sim import (
     AutopilotSettings,
     CopterMode,
+    EmulatedArduCopter,
     Flavour,
     make_autopilot,
     make_vehicle,
 )
+from wristlinkd.sim.arducopter import ECHO_MASK_POSITION, ECHO_MASK_VELOCITY
 
 ACCEPTED = M.MAV_RESULT_ACCEPTED
 FAILED = M.MAV_RESULT_FAILED
@@ -27,18 +26,6 @@ MID = 1500
 def copter(**kw: float) -> Rig:
     """Return a booted ArduCopter whose EKF is ready after 1 s (by default)."""
     return Rig.make(Flavour.ARDUPILOT, **kw)  # type: ignore[arg-type]
-
-
-def hovering(height_m: float = 5.0, **kw: float) -> Rig:
-    """Return an ArduCopter in GUIDED, armed, hovering still at ``height_m``."""
-    rig = copter(**kw)
-    rig.run(1.0)
-    assert rig.set_mode(1, GUIDED) == ACCEPTED
-    assert rig.arm() == ACCEPTED
-    assert rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, height_m) == ACCEPTED
-    rig.run_until(lambda: rig.copter.guided == "position", 30.0)
-    rig.run(3.0)
-    return rig
 
 
 def test_heartbeat_carries_arducopter_identity_and_mode() -> None:
@@ -66,7 +53,7 @@ def test_silent_until_booted_then_says_hello() -> None:
     """Nothing is sent before the boot delay; then a banner and heartbeats."""
     settings = AutopilotSettings(Flavour.ARDUPILOT)
     ap = make_autopilot(settings, make_vehicle(Flavour.ARDUPILOT), 0.0)
-    assert ap.boot_delay_s == ArduCopter.BOOT_DELAY_S
+    assert ap.boot_delay_s == EmulatedArduCopter.BOOT_DELAY_S
     assert ap.ready_delay_s == 42.0  # the measured 41-44 s
     ap.advance(1.4)
     assert ap.drain() == []
@@ -147,24 +134,6 @@ def test_takeoff_only_armed_in_guided_and_reaches_height_as_measured() -> None:
     assert rig.state.height_m == pytest.approx(5.0, abs=0.05)
     assert rig.last("EXTENDED_SYS_STATE").landed_state == M.MAV_LANDED_STATE_IN_AIR
     assert rig.command(takeoff, 0, 0, 0, 0, 0, 0, 8) == FAILED  # already flying
-
-
-def test_body_forward_two_m_s_for_three_s_as_measured() -> None:
-    """Frame 8, mask 1479, 2 m/s forward for 3 s: 4.2-4.3 m (FIRMWARE-NOTES)."""
-    rig = hovering()
-    start = rig.state.north_m
-    rig.setpoint(2.0)
-    rig.run(3.0, rig.streaming(2.0))
-    assert 4.2 <= rig.state.north_m - start <= 4.3
-
-
-def test_yaw_rate_for_three_s_as_measured() -> None:
-    """Yaw rate 0.3 rad/s for 3 s turns 0.86-0.87 rad."""
-    rig = hovering()
-    start = rig.state.yaw_rad
-    rig.setpoint(yaw_rate=0.3)
-    rig.run(3.0, rig.streaming(yaw_rate=0.3))
-    assert 0.86 <= rig.state.yaw_rad - start <= 0.87
 
 
 def test_body_frame_is_rotated_by_yaw_only_and_frames_8_and_9_agree() -> None:
@@ -269,7 +238,7 @@ def test_guid_timeout_flies_on_then_brakes_and_stays_guided() -> None:
 
 def test_guid_timeout_of_one_s_brakes_at_1_35_s() -> None:
     """With GUID_TIMEOUT = 1 it brakes 1.35 s after the last setpoint."""
-    rig = hovering(params={"GUID_TIMEOUT": 1.0})  # type: ignore[arg-type]
+    rig = hovering(params={"GUID_TIMEOUT": 1.0})
     rig.run(4.0, rig.streaming(2.0))
     kept = rig.run_until(lambda: rig.state.v_north_m_s < 1.95)
     assert 1.3 <= kept <= 1.4
@@ -357,17 +326,17 @@ def test_rc_override_only_from_the_gcs_and_it_expires() -> None:
     rig = copter()
     rig.run(1.0)
     rig.rc(MID, MID, 1700, MID, source_system=42)
-    assert rig.copter.rc(3) == 1000
+    assert rig.copter.radio.pwm(3) == 1000
     rig.rc(MID, MID, 1700, MID)
-    assert rig.copter.rc(3) == 1700
+    assert rig.copter.radio.pwm(3) == 1700
     rig.run(2.9)
-    assert rig.copter.rc(3) == 1700
+    assert rig.copter.radio.pwm(3) == 1700
     rig.run(0.2)
-    assert rig.copter.rc(3) == 1000
+    assert rig.copter.radio.pwm(3) == 1000
     rig.rc(MID, MID, 1700, MID)
     rig.rc(0, 65535, 0, 65535)
-    assert rig.copter.rc(3) == 1000
-    assert rig.copter.rc(2) == MID
+    assert rig.copter.radio.pwm(3) == 1000
+    assert rig.copter.radio.pwm(2) == MID
 
 
 def test_land_descends_slowly_and_disarms_after_touchdown() -> None:
@@ -429,7 +398,7 @@ def test_message_intervals_set_rates_and_unknown_ids_fail() -> None:
         rig.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
         == ACCEPTED
     )
-    assert rig.last("HOME_POSITION").latitude == round(ArduCopter.HOME[0] * 1e7)
+    assert rig.last("HOME_POSITION").latitude == round(EmulatedArduCopter.HOME[0] * 1e7)
 
 
 def test_telemetry_reports_the_vehicle() -> None:
@@ -440,7 +409,7 @@ def test_telemetry_reports_the_vehicle() -> None:
     assert lp.z == pytest.approx(-5.0, abs=0.02)
     gp = rig.last("GLOBAL_POSITION_INT")
     assert gp.relative_alt == pytest.approx(5000, abs=20)
-    assert gp.alt == pytest.approx((ArduCopter.HOME[2] + 5.0) * 1000, abs=20)
+    assert gp.alt == pytest.approx((EmulatedArduCopter.HOME[2] + 5.0) * 1000, abs=20)
     assert rig.last("ATTITUDE").time_boot_ms == pytest.approx(rig.t * 1000, abs=300)
     status = rig.last("SYS_STATUS")
     assert 14_000 < status.voltage_battery < 17_000

@@ -1,6 +1,6 @@
 """The simulator as a real MAVLink peer: codec, clock, faults, control socket.
 
-:class:`SimPeer` owns one :class:`~wristlinkd.sim.autopilot.Autopilot`, puts
+:class:`SimPeer` owns one :class:`~wristlinkd.sim.emulator.EmulatedAutopilot`, puts
 pymavlink's MAVLink 2 codec over a byte transport from
 :mod:`wristlinkd.adapters.vehicle.transport`, and runs the simulated clock
 (real time, or ``speedup`` times faster). It prints one ``ready:`` line once
@@ -43,14 +43,10 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from wristlinkd.adapters.vehicle.transport import Transport, open_transport
+from wristlinkd.core.clock import Clock
 from wristlinkd.core.endpoints import Endpoint, HostPort, Scheme
-from wristlinkd.sim.autopilot import (
-    Autopilot,
-    AutopilotSettings,
-    Flavour,
-    make_autopilot,
-    make_vehicle,
-)
+from wristlinkd.sim import make_autopilot, make_vehicle
+from wristlinkd.sim.emulator import AutopilotSettings, EmulatedAutopilot, Flavour
 from wristlinkd.sim.physics import Environment
 
 __all__ = [
@@ -89,7 +85,7 @@ class Direction:
 class SimClock:
     """Simulated seconds from a wall clock, ``speedup`` times faster."""
 
-    def __init__(self, wall: Callable[[], float], speedup: float = 1.0) -> None:
+    def __init__(self, wall: Clock, speedup: float = 1.0) -> None:
         """Start at simulated 0 now."""
         self._wall = wall
         self._wall0 = wall()
@@ -200,7 +196,7 @@ class SimPeer:
         options: SimOptions,
         *,
         out: Callable[[str], None] = print,
-        wall: Callable[[], float] | None = None,
+        wall: Clock | None = None,
     ) -> None:
         """Prepare (nothing is opened until :meth:`run`)."""
         self.options = options
@@ -210,7 +206,7 @@ class SimPeer:
         self.faults = replace(options.faults)
         self._endpoint = options.endpoint
         self._rng = random.Random(options.seed + 1)
-        self.ap: Autopilot | None = None
+        self.ap: EmulatedAutopilot | None = None
         self._transport: Transport | None = None
         self._control: Transport | None = None
         self._control_buf = bytearray()
