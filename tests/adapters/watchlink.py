@@ -1,7 +1,7 @@
 """Shared helpers of the watch-link adapter tests (not a test module).
 
 :class:`WatchInbox` is a test sink: two asyncio queues, samples newest-wins,
-control never dropped (the daemon's own inbox is ``wristlinkd.daemon.loop``).
+control never dropped (the daemon's own inbox is ``wristlinkd.core.inbox.Inbox``).
 """
 
 from __future__ import annotations

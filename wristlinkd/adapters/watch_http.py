@@ -44,12 +44,13 @@ import json
 import logging
 import ssl
 import urllib.parse
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NoReturn
 
 import h11
 
+from wristlinkd.core.clock import Clock
 from wristlinkd.core.errors import PacketError, PacketErrorCode
 from wristlinkd.core.inbox import (
     AppNotice,
@@ -81,7 +82,6 @@ __all__ = ["PATH", "WatchHttpServer"]
 log = logging.getLogger(__name__)
 
 PATH = "/v1/watch"
-Clock = Callable[[], float]
 
 _STATUS = {
     PacketErrorCode.TOO_LARGE: 413,

@@ -32,6 +32,7 @@ from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from wristlinkd.core.clock import Clock
 from wristlinkd.core.errors import PacketError, PacketErrorCode, UsageError
 from wristlinkd.core.inbox import PeerJoined, PeerLeft, SamplesReceived, WatchSink
 from wristlinkd.core.peers import PeerRegistry, Transport
@@ -55,7 +56,6 @@ __all__ = ["WatchUdpServer"]
 
 log = logging.getLogger(__name__)
 
-Clock = Callable[[], float]
 Address = tuple[str, int]
 
 

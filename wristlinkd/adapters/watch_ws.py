@@ -69,6 +69,7 @@ from websockets.frames import Frame, Opcode
 from websockets.http11 import Request, Response
 from websockets.protocol import Event, State
 
+from wristlinkd.core.clock import Clock
 from wristlinkd.core.errors import PacketError, PacketErrorCode
 from wristlinkd.core.inbox import PeerJoined, PeerLeft, SamplesReceived, WatchSink
 from wristlinkd.core.pages import page_headers
@@ -97,7 +98,6 @@ __all__ = ["PATH", "Pages", "WatchWebSocketServer"]
 log = logging.getLogger(__name__)
 
 PATH = "/v1/watch"
-Clock = Callable[[], float]
 #: Static pages by URL path: (body, Content-Type).
 Pages = Mapping[str, tuple[bytes, str]]
 CLOSE_NORMAL, CLOSE_GOING_AWAY, CLOSE_POLICY, CLOSE_ERROR = 1000, 1001, 1008, 1011

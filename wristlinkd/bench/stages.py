@@ -86,7 +86,7 @@ RULES: tuple[Rule, ...] = (
         ("_Daemon._pump_vehicle",),
         "vehicle in (MAVLink parse, telemetry)",
     ),
-    ("wristlinkd/daemon/loop.py", ("Inbox",), "inbox"),
+    ("wristlinkd/core/inbox.py", (), "inbox"),
     ("wristlinkd/daemon/loop.py", (), "control loop"),
     (
         "wristlinkd/adapters/vehicle/",

@@ -1,8 +1,13 @@
-"""What the watch servers hand to the control task, and how they are reached.
+"""The control task's inbox, and what the watch servers put into it.
+
+:class:`Inbox` is the one way other tasks reach the control loop
+(``wristlinkd.daemon.loop``): samples in a bounded deque where the newest
+wins under load, vehicle events and hold requests in a queue that is never
+dropped (STYLE.md section 4).
 
 The servers (``wristlinkd.adapters.watch_*`` and ``adapters.apps``) deliver
 validated input through a :class:`WatchSink`, which the daemon implements on
-its control-task inbox (``wristlinkd.daemon.loop.Inbox``):
+that inbox (``wristlinkd.daemon.root``):
 
 * **samples** (:class:`SamplesReceived`, the pilot's only) may be dropped
   under load, oldest first: the newest sample wins;
@@ -22,20 +27,24 @@ Downlink goes the other way through :class:`WatchServer.push`.
 
 from __future__ import annotations
 
-from collections.abc import Awaitable
+from collections import deque
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from typing import Protocol
 
+from wristlinkd.core.events import Event
 from wristlinkd.core.protocol import Haptic, Role, StateReport
 from wristlinkd.core.signals import ImuSample
 
 __all__ = [
     "AppNotice",
     "AppProfile",
+    "Inbox",
     "PeerJoined",
     "PeerLeft",
     "PushBatch",
     "PushDecoder",
+    "QueuedSample",
     "SamplesReceived",
     "WatchControl",
     "WatchServer",
@@ -199,3 +208,60 @@ class WatchServer(Protocol):
 
     def close(self, reason: str = "daemon shutting down") -> Awaitable[None]:
         """Say bye to every peer, close them (WebSocket code 1001), stop."""
+
+
+@dataclass(slots=True)
+class QueuedSample:
+    """A pilot sample waiting for the control task, with its arrival time."""
+
+    peer: str
+    sample: ImuSample
+    arrived_at: float
+
+
+class Inbox:
+    """The control task's input: samples (newest wins) and events (never dropped).
+
+    Producers (watch servers, vehicle backend, status server) call the
+    ``put_*`` methods from the event loop thread; the control task drains.
+    """
+
+    def __init__(self, max_samples: int = 256) -> None:
+        self._samples: deque[QueuedSample] = deque(maxlen=max_samples)
+        self._events: deque[Event] = deque()
+        #: Called after every put (the control loop's poke), when set.
+        self.on_put: Callable[[], None] | None = None
+        self.dropped_samples = 0
+        self.events_in = 0
+        self.samples_in = 0
+
+    def put_sample(self, peer: str, sample: ImuSample, arrived_at: float) -> None:
+        """Queue a validated pilot sample; the oldest is dropped when full."""
+        if len(self._samples) == self._samples.maxlen:
+            self.dropped_samples += 1
+        self._samples.append(QueuedSample(peer, sample, arrived_at))
+        self.samples_in += 1
+        if self.on_put is not None:
+            self.on_put()
+
+    def put_event(self, event: Event) -> None:
+        """Queue a vehicle event or a hold request (never dropped)."""
+        self._events.append(event)
+        self.events_in += 1
+        if self.on_put is not None:
+            self.on_put()
+
+    def take_events(self) -> list[Event]:
+        """Remove and return every queued event, oldest first."""
+        events = list(self._events)
+        self._events.clear()
+        return events
+
+    def take_samples(self) -> list[QueuedSample]:
+        """Remove and return every queued sample, oldest first."""
+        samples = list(self._samples)
+        self._samples.clear()
+        return samples
+
+    def __len__(self) -> int:
+        return len(self._samples) + len(self._events)

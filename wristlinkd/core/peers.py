@@ -41,7 +41,6 @@ from wristlinkd.core.protocol import Role
 
 __all__ = [
     "Admission",
-    "LinkStatus",
     "PeerEvent",
     "PeerInfo",
     "PeerPolicy",
@@ -49,6 +48,7 @@ __all__ = [
     "ReplayWindow",
     "TokenBucket",
     "Transport",
+    "WatchLinkStatus",
 ]
 
 
@@ -228,7 +228,7 @@ class PeerInfo:
 
 
 @dataclass(frozen=True, slots=True)
-class LinkStatus:
+class WatchLinkStatus:
     """A snapshot of the watch link for the status page and metrics.
 
     Attributes:
@@ -311,9 +311,9 @@ class PeerRegistry:
             if transport is None or p.transport is transport
         )
 
-    def status(self) -> LinkStatus:
+    def status(self) -> WatchLinkStatus:
         """Return a snapshot for the status page."""
-        return LinkStatus(
+        return WatchLinkStatus(
             pilot=self._pilot,
             peers=tuple(
                 PeerInfo(

@@ -1,8 +1,9 @@
 """The control loop: the one owner of the core objects.
 
-Other tasks reach it only through :class:`Inbox`: samples in a bounded deque
-where the newest wins under load, vehicle events and hold requests in a
-queue that is never dropped (STYLE.md section 4). The loop steps as soon as
+Other tasks reach it only through its
+:class:`~wristlinkd.core.inbox.Inbox`: samples in a bounded deque where the
+newest wins under load, vehicle events and hold requests in a queue that is
+never dropped (STYLE.md section 4). The loop steps as soon as
 something arrives, and at the runner's next deadline, whichever is first, so
 a fresh sample brings the next setpoint forward (never above the maximum
 rate) and the watch-loss hold goes out exactly at its deadline.
@@ -23,11 +24,10 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import Protocol
 
+from wristlinkd.core.clock import Clock
 from wristlinkd.core.effects import (
     Effect,
     PushHaptic,
@@ -38,16 +38,14 @@ from wristlinkd.core.effects import (
     StreamSetpoint,
     VehicleCommand,
 )
-from wristlinkd.core.events import Event
 from wristlinkd.core.haptics import CueKind, HapticCue
+from wristlinkd.core.inbox import Inbox
 from wristlinkd.core.runner import Runner
 from wristlinkd.core.signals import ImuSample, SignalFrame
 
 __all__ = [
-    "Clock",
     "ControlLoop",
     "Fuser",
-    "Inbox",
     "LoopObserver",
     "VehiclePort",
     "WatchPort",
@@ -57,8 +55,6 @@ log = logging.getLogger("wristlinkd.control")
 
 #: The shortest wait after a timer fired before its deadline.
 _MIN_REARM_S = 0.001
-
-Clock = Callable[[], float]
 
 
 class VehiclePort(Protocol):
@@ -125,61 +121,6 @@ class LoopObserver(Protocol):
     ) -> None:
         """A sample was processed."""
         ...
-
-
-@dataclass(slots=True)
-class _Sample:
-    peer: str
-    sample: ImuSample
-    arrived_at: float
-
-
-class Inbox:
-    """The control task's input: samples (newest wins) and events (never dropped).
-
-    Producers (watch servers, vehicle backend, status server) call the
-    ``put_*`` methods from the event loop thread; the control task drains.
-    """
-
-    def __init__(self, max_samples: int = 256) -> None:
-        self._samples: deque[_Sample] = deque(maxlen=max_samples)
-        self._events: deque[Event] = deque()
-        #: Called after every put (the control loop's poke), when set.
-        self.on_put: Callable[[], None] | None = None
-        self.dropped_samples = 0
-        self.events_in = 0
-        self.samples_in = 0
-
-    def put_sample(self, peer: str, sample: ImuSample, arrived_at: float) -> None:
-        """Queue a validated pilot sample; the oldest is dropped when full."""
-        if len(self._samples) == self._samples.maxlen:
-            self.dropped_samples += 1
-        self._samples.append(_Sample(peer, sample, arrived_at))
-        self.samples_in += 1
-        if self.on_put is not None:
-            self.on_put()
-
-    def put_event(self, event: Event) -> None:
-        """Queue a vehicle event or a hold request (never dropped)."""
-        self._events.append(event)
-        self.events_in += 1
-        if self.on_put is not None:
-            self.on_put()
-
-    def take_events(self) -> list[Event]:
-        """Remove and return every queued event, oldest first."""
-        events = list(self._events)
-        self._events.clear()
-        return events
-
-    def take_samples(self) -> list[_Sample]:
-        """Remove and return every queued sample, oldest first."""
-        samples = list(self._samples)
-        self._samples.clear()
-        return samples
-
-    def __len__(self) -> int:
-        return len(self._samples) + len(self._events)
 
 
 class ControlLoop:

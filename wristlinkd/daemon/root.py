@@ -64,6 +64,7 @@ from wristlinkd.adapters.watch_http import WatchHttpServer
 from wristlinkd.adapters.watch_udp import WatchUdpServer
 from wristlinkd.adapters.watch_ws import WatchWebSocketServer
 from wristlinkd.config import Config
+from wristlinkd.core.clock import Clock
 from wristlinkd.core.effects import (
     ZERO_SETPOINT,
     Effect,
@@ -78,6 +79,7 @@ from wristlinkd.core.events import HoldRequested
 from wristlinkd.core.fusion import FusionSettings, WatchFusion
 from wristlinkd.core.haptics import CueKind, HapticCue
 from wristlinkd.core.inbox import (
+    Inbox,
     PeerJoined,
     PeerLeft,
     SamplesReceived,
@@ -85,7 +87,7 @@ from wristlinkd.core.inbox import (
     WatchServer,
 )
 from wristlinkd.core.machine import STATES, mermaid_diagram
-from wristlinkd.core.peers import LinkStatus, PeerRegistry
+from wristlinkd.core.peers import PeerRegistry, WatchLinkStatus
 from wristlinkd.core.protocol import StateReport, haptic_message, state_message
 from wristlinkd.core.recogniser import Recogniser
 from wristlinkd.core.runner import Runner, RunnerSettings
@@ -93,7 +95,7 @@ from wristlinkd.core.signals import ImuSample, SignalFrame
 from wristlinkd.core.spotter import Spotter
 from wristlinkd.core.streams import StreamMonitor, StreamSettings
 from wristlinkd.daemon.latency import LatencyTrace
-from wristlinkd.daemon.loop import Clock, ControlLoop, Inbox
+from wristlinkd.daemon.loop import ControlLoop
 from wristlinkd.daemon.metrics import Metrics
 from wristlinkd.daemon.recorder import SessionRecorder
 from wristlinkd.daemon.trace import SignalTrace
@@ -838,7 +840,7 @@ def _answer(state: PushState | None) -> dict[str, Any] | None:
     }
 
 
-def _watch_status(status: LinkStatus, streams: StreamMonitor) -> dict[str, Any]:
+def _watch_status(status: WatchLinkStatus, streams: StreamMonitor) -> dict[str, Any]:
     """Return the watch link's status as JSON-ready data.
 
     ``rejected`` is keyed ``"transport/code"`` (JSON keys are strings), roles

@@ -34,9 +34,10 @@ import asyncio
 import contextlib
 import logging
 from collections import Counter
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 
 from wristlinkd.adapters.apps.android import AndroidEventCombiner
+from wristlinkd.core.clock import Clock
 from wristlinkd.core.errors import PacketError, PacketErrorCode
 from wristlinkd.core.inbox import (
     AppNotice,
@@ -53,7 +54,6 @@ __all__ = ["PROFILE", "SensaGramServer"]
 
 log = logging.getLogger(__name__)
 
-Clock = Callable[[], float]
 MAX_DATAGRAM_BYTES = 2048
 #: Datagrams of other types from a phone with no motion sample yet, before
 #: it is told to select the motion sensors.

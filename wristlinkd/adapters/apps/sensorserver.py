@@ -42,7 +42,7 @@ import json
 import logging
 import re
 import urllib.parse
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
@@ -56,6 +56,7 @@ from wristlinkd.adapters.apps.android import (
     ROTATION,
     AndroidEventCombiner,
 )
+from wristlinkd.core.clock import Clock
 from wristlinkd.core.errors import PacketError
 from wristlinkd.core.inbox import (
     AppNotice,
@@ -72,7 +73,6 @@ __all__ = ["FALLBACK_TYPES", "PROFILE", "SensorServerClient", "connect_url"]
 
 log = logging.getLogger(__name__)
 
-Clock = Callable[[], float]
 
 #: Where SensorServer's person changes what the stream check reports.
 PROFILE = AppProfile(
