@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from prometheus_client import CollectorRegistry, Counter, Histogram, generate_latest
+from prometheus_client.parser import text_string_to_metric_families
 
 from wristlinkd.core.effects import ZERO_SETPOINT, SetpointFlu
 from wristlinkd.daemon.metrics import _LATENCY_BUCKETS_S, Metrics
@@ -15,24 +16,24 @@ FAMILIES = (
 )
 
 
-def _lines(text: bytes) -> list[str]:
-    """Return the exposition lines of FAMILIES, sorted, without _created."""
-    out = []
-    for line in text.decode().splitlines():
-        name = (
-            line.split()[2] if line.startswith("#") else line.split("{")[0].split()[0]
+Sample = tuple[str, list[tuple[str, str]], float]
+
+
+def _families(text: bytes) -> list[tuple[str, str, str, list[Sample]]]:
+    """Return FAMILIES as prometheus_client's parser reads them (no _created).
+
+    Each family: name, type, help and its samples (name, labels, value), sorted.
+    """
+    return sorted(
+        (
+            family.name,
+            family.type,
+            family.documentation,
+            sorted((s.name, sorted(s.labels.items()), s.value) for s in family.samples),
         )
-        family = next(
-            (
-                f
-                for f in FAMILIES
-                if name in (f, f + "_total") or name.startswith(f + "_")
-            ),
-            None,
-        )
-        if family is not None and not name.endswith("_created"):
-            out.append(line)
-    return sorted(out)
+        for family in text_string_to_metric_families(text.decode())
+        if family.name in FAMILIES
+    )
 
 
 def test_counters_and_histogram_match_prometheus_clients() -> None:
@@ -66,9 +67,14 @@ def test_counters_and_histogram_match_prometheus_clients() -> None:
             latency.observe(age)
         metrics.sample()
         samples.inc()
-    ours = _lines(metrics.render())
-    assert ours == _lines(generate_latest(registry))
-    assert len(ours) == 3 * 3 + 2 + 13 + 2  # counters; help, type, buckets, count, sum
-    assert (
-        'wristlinkd_setpoint_latency_seconds_bucket{le="0.001"} 2.0' in ours
-    )  # 0 and 0.001
+    text = metrics.render()
+    ours = _families(text)
+    assert ours == _families(generate_latest(registry))
+    assert [(name, len(samples)) for name, _, _, samples in ours] == [
+        ("wristlinkd_samples", 1),
+        ("wristlinkd_setpoint_latency_seconds", 13 + 2),  # buckets, count, sum
+        ("wristlinkd_setpoints", 1),
+        ("wristlinkd_zero_setpoints", 1),
+    ]
+    # 0 and 0.001, written as prometheus_client writes it.
+    assert b'wristlinkd_setpoint_latency_seconds_bucket{le="0.001"} 2.0\n' in text

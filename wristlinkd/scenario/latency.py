@@ -21,7 +21,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import re
 import socket
 import sys
 import time
@@ -31,6 +30,7 @@ from types import TracebackType
 from typing import Any
 
 import numpy as np
+from prometheus_client.parser import text_string_to_metric_families
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from wristlinkd.core.signals import ImuSample
@@ -171,18 +171,15 @@ async def read_setpoints_streaming(
     return await reading
 
 
-_BUCKET = re.compile(r'^(\w+)_bucket\{le="([^"]+)"\} (\S+)$')
-
-
 def metrics_histogram(text: str, name: str) -> list[tuple[float, float]]:
     """Return a Prometheus histogram's cumulative buckets ``(le, count)``."""
-    out: list[tuple[float, float]] = []
-    for line in text.splitlines():
-        m = _BUCKET.match(line)
-        if m and m.group(1) == name:
-            le = float("inf") if m.group(2) == "+Inf" else float(m.group(2))
-            out.append((le, float(m.group(3))))
-    return sorted(out)
+    return sorted(
+        (float(s.labels["le"]), s.value)  # float("+Inf") is inf
+        for family in text_string_to_metric_families(text)
+        if family.name == name
+        for s in family.samples
+        if s.name == f"{name}_bucket" and s.labels.keys() == {"le"}
+    )
 
 
 def histogram_quantile_s(
