@@ -50,13 +50,12 @@ from typing import NoReturn
 
 import h11
 
+from wristlinkd.adapters.connectionless import SessionTable
 from wristlinkd.core.clock import Clock
 from wristlinkd.core.errors import PacketError, PacketErrorCode
 from wristlinkd.core.inbox import (
     AppNotice,
     AppProfile,
-    PeerJoined,
-    PeerLeft,
     PushBatch,
     PushDecoder,
     SamplesReceived,
@@ -157,8 +156,9 @@ class WatchHttpServer:
         self._limits = limits
         self._idle_timeout_s = idle_timeout_s
         self._server: asyncio.Server | None = None
-        self._peers: dict[str, _Peer] = {}
-        self._sweeper: asyncio.Task[None] | None = None
+        self._peers: SessionTable[_Peer] = SessionTable(
+            registry=registry, sink=sink, clock=clock, transport=Transport.HTTP
+        )
         self._farewell: str | None = None
         self._counters: dict[str, int] = {}
         self.late_samples = 0
@@ -181,32 +181,13 @@ class WatchHttpServer:
         self._server = await asyncio.start_server(
             self._connection, self.host, self.port, ssl=self._ssl
         )
-        self._sweeper = asyncio.create_task(self._sweep())
+        self._peers.start()  # idle peers expire (the registry decides who)
         log.info("watch http listening on %s:%s", self.host, self.bound_port)
-
-    async def _sweep(self) -> None:
-        period_s = self._registry.policy.peer_timeout_s / 4
-        while True:
-            await asyncio.sleep(period_s)
-            self._prune(self._clock())
-
-    def _prune(self, now: float) -> None:
-        """Forget peers that timed out or that the registry dropped meanwhile."""
-        for peer, reason in self._registry.departures(now, Transport.HTTP, self._peers):
-            self._gone(peer, reason, now)
-
-    def _gone(self, peer: str, reason: str, now: float) -> None:
-        p = self._peers.pop(peer, None)
-        if p is not None:
-            log.info("%s: left (%s)", peer, reason)
-            self._sink.put_control(
-                PeerLeft(peer, p.watch_id, p.role is Role.PILOT, reason, now)
-            )
 
     def push(self, message: Haptic | StateReport) -> None:
         """Keep a message for the next response: haptics to the pilot, state to all."""
         now = self._clock()
-        self._prune(now)
+        self._peers.prune(now)
         for peer, p in self._peers.items():
             if isinstance(message, StateReport):
                 p.state = message
@@ -216,19 +197,12 @@ class WatchHttpServer:
     async def close(self, reason: str = "daemon shutting down") -> None:
         """Stop listening; POSTs still in flight get a bye; every peer leaves."""
         self._farewell = reason
-        if self._sweeper is not None:
-            self._sweeper.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._sweeper
         if self._server is not None:
             self._server.close()
             with contextlib.suppress(TimeoutError):
                 async with asyncio.timeout(1.0):
                     await self._server.wait_closed()
-        now = self._clock()
-        for peer in list(self._peers):
-            self._registry.leave(peer, now, "daemon closing")
-            self._gone(peer, "daemon closing", now)
+        await self._peers.close()  # every peer leaves
 
     # -- HTTP ------------------------------------------------------------------
 
@@ -447,8 +421,7 @@ class WatchHttpServer:
         p = self._peers.get(peer)
         if p is not None and batch.session != p.session:
             log.info("%s: a new recording (%s)", peer, batch.session[:40] or "-")
-            self._registry.leave(peer, now, "new recording")
-            self._gone(peer, "new recording", now)
+            self._peers.leave(peer, "new recording", now)
             p = None
         if not batch.samples:
             if p is None:
@@ -521,22 +494,16 @@ class WatchHttpServer:
             )
         except PacketError as e:  # counted by admit()
             raise _HttpError(_STATUS.get(e.code, 400), e) from None
-        p = _Peer(watch_id, admission.role)
-        self._peers[peer] = p
         self._counters[peer] = -1
-        if admission.replaced is not None:
-            self._gone(admission.replaced, "replaced", now)
-        self._sink.put_control(
-            PeerJoined(peer, watch_id, "http", admission.role, now, app=app)
+        return self._peers.join(
+            peer, _Peer(watch_id, admission.role), admission, now, app
         )
-        log.info("%s: joined as %s", peer, admission.role.name.lower())
-        return p
 
     def _fail(self, peer: str, error: PacketError, now: float) -> NoReturn:
         """Count, maybe ban, and answer with the error (raises _HttpError)."""
         log.debug("%s: rejected %s: %s", peer, error.code.value, error.detail)
         if self._registry.reject(peer, Transport.HTTP, error, now):
-            self._gone(peer, PacketErrorCode.TOO_MANY_ERRORS.value, now)
+            self._peers.gone(peer, PacketErrorCode.TOO_MANY_ERRORS.value, now)
         raise _HttpError(_STATUS.get(error.code, 400), error)
 
     def _downlink(self, peer: str, p: _Peer, now: float) -> dict[str, object]:

@@ -25,16 +25,21 @@ every later datagram carries, and a per-session replay window rejects repeats.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import secrets
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from wristlinkd.adapters.connectionless import (
+    Address,
+    SessionTable,
+    bound_port,
+    listen_datagrams,
+)
 from wristlinkd.core.clock import Clock
 from wristlinkd.core.errors import PacketError, PacketErrorCode, UsageError
-from wristlinkd.core.inbox import PeerJoined, PeerLeft, SamplesReceived, WatchSink
+from wristlinkd.core.inbox import SamplesReceived, WatchSink
 from wristlinkd.core.peers import PeerRegistry, Transport
 from wristlinkd.core.protocol import (
     DEFAULT_LIMITS,
@@ -55,8 +60,6 @@ from wristlinkd.core.protocol import (
 __all__ = ["WatchUdpServer"]
 
 log = logging.getLogger(__name__)
-
-Address = tuple[str, int]
 
 
 #: Rejections raised before the tag is verified: the sender is unproven.
@@ -84,21 +87,6 @@ class _Peer:
     role: Role
 
 
-class _Protocol(asyncio.DatagramProtocol):
-    def __init__(self, server: WatchUdpServer) -> None:
-        self._server = server
-
-    def datagram_received(self, data: bytes, addr: tuple[str | int, ...]) -> None:
-        try:
-            self._server.on_datagram(data, (str(addr[0]), int(addr[1])))
-        except Exception:
-            # STYLE section 6: nothing a peer sends crashes the server.
-            log.exception("udp %s: internal error on a datagram", addr[:2])
-
-    def error_received(self, exc: Exception) -> None:
-        log.debug("udp: socket error %s", exc)
-
-
 class WatchUdpServer:
     """The watch UDP listener (module docstring)."""
 
@@ -120,8 +108,9 @@ class WatchUdpServer:
         self._limits = limits
         self._new_session = new_session
         self._transport: asyncio.DatagramTransport | None = None
-        self._peers: dict[str, _Peer] = {}
-        self._sweeper: asyncio.Task[None] | None = None
+        self._peers: SessionTable[_Peer] = SessionTable(
+            registry=registry, sink=sink, clock=clock, transport=Transport.UDP
+        )
         self._seq = 0
         self._nonces: OrderedDict[bytes, tuple[str, int]] = OrderedDict()
         self.dropped_replies = 0
@@ -129,37 +118,15 @@ class WatchUdpServer:
     @property
     def bound_port(self) -> int:
         """Return the port actually bound (useful with port 0)."""
-        assert self._transport is not None, "start() first"
-        return int(self._transport.get_extra_info("sockname")[1])
+        return bound_port(self._transport)
 
     async def start(self) -> None:
         """Bind and serve (raises ``OSError`` if the address is unavailable)."""
-        loop = asyncio.get_running_loop()
-        self._transport, _ = await loop.create_datagram_endpoint(
-            lambda: _Protocol(self), local_addr=(self.host, self.port)
+        self._transport = await listen_datagrams(
+            self.host, self.port, self.on_datagram, log
         )
-        self._sweeper = asyncio.create_task(self._sweep())
+        self._peers.start()  # idle peers expire (the registry decides who)
         log.info("watch udp listening on %s:%s", self.host, self.bound_port)
-
-    async def _sweep(self) -> None:
-        """Expire idle peers (the registry decides who; this task tells the sink)."""
-        period_s = self._registry.policy.peer_timeout_s / 4
-        while True:
-            await asyncio.sleep(period_s)
-            self._prune(self._clock())
-
-    def _prune(self, now: float) -> None:
-        """Forget peers that timed out or that the registry dropped meanwhile."""
-        for peer, reason in self._registry.departures(now, Transport.UDP, self._peers):
-            self._gone(peer, reason, now)
-
-    def _gone(self, peer: str, reason: str, now: float) -> None:
-        p = self._peers.pop(peer, None)
-        if p is not None:
-            log.info("%s: %s left (%s)", peer, p.watch_id, reason)
-            self._sink.put_control(
-                PeerLeft(peer, p.watch_id, p.role is Role.PILOT, reason, now)
-            )
 
     # -- uplink ----------------------------------------------------------------
 
@@ -189,7 +156,7 @@ class WatchUdpServer:
                 self._send(error_reply(e), addr, len(data))
             if closed:
                 log.warning("%s: too many bad datagrams; ignoring it for a while", peer)
-                self._gone(peer, PacketErrorCode.TOO_MANY_ERRORS.value, now)
+                self._peers.gone(peer, PacketErrorCode.TOO_MANY_ERRORS.value, now)
 
     def _on_hello(self, peer: str, addr: Address, hello: UdpHello, now: float) -> None:
         seen = self._nonces.get(hello.nonce)
@@ -202,8 +169,7 @@ class WatchUdpServer:
                 return
             raise PacketError(PacketErrorCode.REPLAY, "hello already used")
         if peer in self._peers:  # a watch restarting: a fresh session
-            self._registry.leave(peer, now, "new hello")
-            self._gone(peer, "new hello", now)
+            self._peers.leave(peer, "new hello", now)
         try:
             admission = self._registry.admit(
                 peer, hello.watch_id, Transport.UDP, hello.role, now, token=None
@@ -219,18 +185,13 @@ class WatchUdpServer:
         self._nonces[hello.nonce] = (peer, session)
         if len(self._nonces) > _NONCES_KEPT:
             self._nonces.popitem(last=False)
-        if admission.replaced is not None:
-            self._gone(admission.replaced, "replaced", now)
-        self._peers[peer] = _Peer(
-            peer, hello.watch_id, addr, hello.size, admission.role
+        self._peers.join(
+            peer,
+            _Peer(peer, hello.watch_id, addr, hello.size, admission.role),
+            admission,
+            now,
         )
         self._send(UdpWelcome(session, hello.nonce, admission.role), addr, hello.size)
-        self._sink.put_control(
-            PeerJoined(peer, hello.watch_id, "udp", admission.role, now)
-        )
-        log.info(
-            "%s: %s joined as %s", peer, hello.watch_id, admission.role.name.lower()
-        )
 
     def _on_imu(self, addr: Address, size: int, packet: BinaryImu, now: float) -> None:
         owner = self._registry.peer_of_session(packet.session)
@@ -279,7 +240,7 @@ class WatchUdpServer:
         """Send a message: haptics to the pilot only, state to every UDP watch."""
         if self._transport is None:
             return
-        self._prune(self._clock())
+        self._peers.prune(self._clock())
         for p in list(self._peers.values()):
             if isinstance(message, Haptic) and not self._registry.is_pilot(p.peer):
                 continue
@@ -287,17 +248,11 @@ class WatchUdpServer:
 
     async def close(self, reason: str = "daemon shutting down") -> None:
         """Say bye to every UDP peer, forget them, stop listening."""
-        now = self._clock()
-        for p in list(self._peers.values()):
+        for p in self._peers.values():
             self._send(
                 Bye(reason=reason), p.address, p.last_size, self._session(p.peer)
             )
-            self._registry.leave(p.peer, now, "daemon closing")
-            self._gone(p.peer, "daemon closing", now)
-        if self._sweeper is not None:
-            self._sweeper.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._sweeper
+        await self._peers.close()  # every peer leaves
         if self._transport is not None:
             self._transport.close()
             self._transport = None

@@ -367,44 +367,13 @@ class PeerRegistry:
                 PILOT_TAKEN. The refusal is counted and recorded.
         """
         try:
-            return self._admit(peer, watch_id, transport, wanted, now, token)
+            role, message, replaced = self._grant(peer, watch_id, wanted, token)
         except PacketError as e:
             self._rejected[(transport.value, e.code.value)] += 1
             self._events.append(PeerEvent(now, peer, watch_id, "refused", e.code.value))
             raise
-
-    def _admit(
-        self,
-        peer: str,
-        watch_id: str,
-        transport: Transport,
-        wanted: Role,
-        now: float,
-        token: str | None,
-    ) -> Admission:
-        if token is not None and not self.check_token(token):
-            raise PacketError(PacketErrorCode.BAD_TOKEN, "wrong pairing token")
-        if peer in self._peers:
-            raise PacketError(PacketErrorCode.UNEXPECTED, "already said hello")
-        replaced = next(
-            (p for p in self._peers.values() if p.watch_id == watch_id), None
-        )
-        if replaced is None and len(self._peers) >= self.policy.max_peers:
-            raise PacketError(PacketErrorCode.BUSY, "too many watches connected")
-        role, message = wanted, ""
         if replaced is not None:
-            role = replaced.role if wanted is Role.PILOT else Role.OBSERVER
-            self._drop(replaced.peer, now, "replaced")
-            if role is not wanted:
-                message = "the pilot is another watch; you are observing"
-        elif wanted is Role.PILOT and self._pilot is not None:
-            if self.policy.second_pilot == "refuse":
-                pilot_id = self._peers[self._pilot].watch_id
-                raise PacketError(
-                    PacketErrorCode.PILOT_TAKEN, f"{pilot_id} is flying this vehicle"
-                )
-            role = Role.OBSERVER
-            message = "another watch is the pilot; you are observing"
+            self._drop(replaced, now, "replaced")
         p = self.policy
         self._peers[peer] = _Peer(
             peer=peer,
@@ -422,7 +391,41 @@ class PeerRegistry:
         if role is Role.PILOT:
             self._pilot = peer
         self._events.append(PeerEvent(now, peer, watch_id, "joined", role.name.lower()))
-        return Admission(role, message, replaced.peer if replaced else None)
+        return Admission(role, message, replaced)
+
+    def _grant(
+        self, peer: str, watch_id: str, wanted: Role, token: str | None
+    ) -> tuple[Role, str, str | None]:
+        """Return the role, why it differs, and the peer replaced; change nothing.
+
+        Raises:
+            PacketError: the refusals :meth:`admit` lists.
+        """
+        if token is not None and not self.check_token(token):
+            raise PacketError(PacketErrorCode.BAD_TOKEN, "wrong pairing token")
+        if peer in self._peers:
+            raise PacketError(PacketErrorCode.UNEXPECTED, "already said hello")
+        replaced = next(
+            (p for p in self._peers.values() if p.watch_id == watch_id), None
+        )
+        if replaced is not None:  # the same watch again: it keeps a pilot's role
+            role = replaced.role if wanted is Role.PILOT else Role.OBSERVER
+            message = (
+                ""
+                if role is wanted
+                else "the pilot is another watch; you are observing"
+            )
+            return role, message, replaced.peer
+        if len(self._peers) >= self.policy.max_peers:
+            raise PacketError(PacketErrorCode.BUSY, "too many watches connected")
+        if wanted is Role.PILOT and self._pilot is not None:
+            if self.policy.second_pilot == "refuse":
+                pilot_id = self._peers[self._pilot].watch_id
+                raise PacketError(
+                    PacketErrorCode.PILOT_TAKEN, f"{pilot_id} is flying this vehicle"
+                )
+            return Role.OBSERVER, "another watch is the pilot; you are observing", None
+        return wanted, "", None
 
     def open_session(self, peer: str, session: int) -> None:
         """Bind a UDP session id (from the welcome) to an admitted peer.

@@ -9,5 +9,6 @@
 
 Each normalises units, axes and timestamp bases onto the conventions of
 :mod:`wristlinkd.core.signals`. Modules here may share :mod:`.android`; they
-import no other adapter.
+import no other adapter but what the connectionless watch servers share
+(:mod:`wristlinkd.adapters.connectionless`).
 """

@@ -31,19 +31,22 @@ silence.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 from collections import Counter
 from collections.abc import Iterable
+from dataclasses import dataclass
 
 from wristlinkd.adapters.apps.android import AndroidEventCombiner
+from wristlinkd.adapters.connectionless import (
+    SessionTable,
+    bound_port,
+    listen_datagrams,
+)
 from wristlinkd.core.clock import Clock
 from wristlinkd.core.errors import PacketError, PacketErrorCode
 from wristlinkd.core.inbox import (
     AppNotice,
     AppProfile,
-    PeerJoined,
-    PeerLeft,
     SamplesReceived,
     WatchSink,
 )
@@ -73,15 +76,10 @@ PROFILE = AppProfile(
 )
 
 
-class _Protocol(asyncio.DatagramProtocol):
-    def __init__(self, server: SensaGramServer) -> None:
-        self._server = server
-
-    def datagram_received(self, data: bytes, addr: tuple[str | int, ...]) -> None:
-        try:
-            self._server.on_datagram(data, str(addr[0]))
-        except Exception:
-            log.exception("sensagram %s: internal error on a datagram", addr[0])
+@dataclass(frozen=True, slots=True)
+class _Phone:
+    watch_id: str  # the peer id: SensaGram names no device
+    role: Role
 
 
 class SensaGramServer:
@@ -105,8 +103,13 @@ class SensaGramServer:
         self._transport: asyncio.DatagramTransport | None = None
         self._combiners: dict[str, AndroidEventCombiner] = {}
         self._seq: dict[str, int] = {}
-        self._roles: dict[str, Role] = {}
-        self._sweeper: asyncio.Task[None] | None = None
+        self._phones: SessionTable[_Phone] = SessionTable(
+            registry=registry,
+            sink=sink,
+            clock=clock,
+            transport=Transport.APP_UDP,
+            on_gone=self._forget,
+        )
         self.ignored = 0
         self.ignored_hosts: Counter[str] = Counter()
         self._no_motion: Counter[str] = Counter()
@@ -122,52 +125,32 @@ class SensaGramServer:
     @property
     def bound_port(self) -> int:
         """Return the port actually bound."""
-        assert self._transport is not None, "start() first"
-        return int(self._transport.get_extra_info("sockname")[1])
+        return bound_port(self._transport)
 
     async def start(self) -> None:
         """Bind (raises ``OSError`` if the address is unavailable)."""
-        loop = asyncio.get_running_loop()
-        self._transport, _ = await loop.create_datagram_endpoint(
-            lambda: _Protocol(self), local_addr=(self.host, self.port)
+        self._transport = await listen_datagrams(
+            self.host,
+            self.port,
+            lambda data, addr: self.on_datagram(data, addr[0]),
+            log,
         )
-        self._sweeper = asyncio.create_task(self._sweep())
+        self._phones.start()  # silent phones leave (the registry decides who)
 
     def push(self, message: Haptic | StateReport) -> None:
         """SensaGram cannot receive: ignore downlink."""
 
     async def close(self, reason: str = "daemon shutting down") -> None:
         """Stop listening; every phone leaves."""
-        if self._sweeper is not None:
-            self._sweeper.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._sweeper
         if self._transport is not None:
             self._transport.close()
-        now = self._clock()
-        for peer in list(self._roles):
-            self._registry.leave(peer, now, "daemon closing")
-            self._gone(peer, "daemon closing", now)
+        await self._phones.close()
 
-    async def _sweep(self) -> None:
-        while True:
-            await asyncio.sleep(self._registry.policy.peer_timeout_s / 4)
-            now = self._clock()
-            for peer, reason in self._registry.departures(
-                now, Transport.APP_UDP, list(self._roles)
-            ):
-                self._gone(peer, reason, now)
-
-    def _gone(self, peer: str, reason: str, now: float) -> None:
-        role = self._roles.pop(peer, None)
-        combiner = self._combiners.get(peer)  # kept: its time base runs on
+    def _forget(self, peer: str) -> None:
+        """A phone left: its half-merged events go (its time base runs on)."""
+        combiner = self._combiners.get(peer)
         if combiner is not None:
             combiner.forget()
-        if role is not None:
-            log.info("%s: left (%s)", peer, reason)
-            self._sink.put_control(
-                PeerLeft(peer, peer, role is Role.PILOT, reason, now)
-            )
 
     def _notice(self, peer: str, code: str, text: str, now: float) -> None:
         log.warning("%s: %s", peer, text)
@@ -198,7 +181,7 @@ class SensaGramServer:
             event = combiner.parse(data)
             sample = None if event is None else combiner.push(event)
             if sample is None:
-                if peer in self._roles:
+                if peer in self._phones:
                     return
                 self._no_motion[peer] += 1
                 if self._no_motion[peer] == _BEFORE_NO_MOTION_NOTICE:
@@ -211,24 +194,21 @@ class SensaGramServer:
                         now,
                     )
                 return
-            if peer not in self._roles:
+            if peer not in self._phones:
                 try:
                     admission = self._registry.admit(
                         peer, peer, Transport.APP_UDP, Role.PILOT, now, token=None
                     )
                 except PacketError:  # busy or pilot taken: admit() counted it
                     return
-                self._roles[peer] = admission.role
                 self._seq[peer] = 0
                 self._no_motion.pop(peer, None)
-                self._sink.put_control(
-                    PeerJoined(peer, peer, "app_udp", admission.role, now, app=PROFILE)
-                )
-                log.info("%s: joined as %s", peer, admission.role.name.lower())
+                phone = _Phone(peer, admission.role)
+                self._phones.join(peer, phone, admission, now, PROFILE)
             self._seq[peer] += 1
             if self._registry.accept(peer, self._seq[peer], 1, now):
                 self._sink.put_samples(SamplesReceived(peer, peer, (sample,), now))
         except PacketError as e:
             if self._registry.reject(peer, Transport.APP_UDP, e, now):
                 log.warning("%s: too many bad datagrams; ignoring it for a while", peer)
-                self._gone(peer, "too_many_errors", now)
+                self._phones.gone(peer, "too_many_errors", now)
