@@ -24,7 +24,7 @@ ROOT = (
         (
             "Connection.data_received (websockets/asyncio/connection.py:1090);"
             "WatchWebSocketServer._take (wristlinkd/adapters/watch_ws.py:500);"
-            "decode_packet (wristlinkd/core/protocol.py:700);"
+            "decode_packet (wristlinkd/core/protocol/codec.py:120);"
             "TypeAdapter.validate_json (pydantic/type_adapter.py:1)",
             "decode and validate",
         ),

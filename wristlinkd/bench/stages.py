@@ -51,11 +51,11 @@ EPOLL = "waiting in epoll (left out)"
 Rule = tuple[str, tuple[str, ...], str]
 RULES: tuple[Rule, ...] = (
     (
-        "wristlinkd/core/protocol.py",
+        "wristlinkd/core/protocol/",
         ("encode_", "haptic_message", "state_message", "_short", "_finish"),
         "downlink to watches",
     ),
-    ("wristlinkd/core/protocol.py", (), "decode and validate"),
+    ("wristlinkd/core/protocol/", (), "decode and validate"),
     ("wristlinkd/core/sample_decoder.py", (), "decode and validate"),
     ("wristlinkd/core/peers.py", (), "peer policy"),
     ("wristlinkd/core/fusion.py", (), "fusion"),
