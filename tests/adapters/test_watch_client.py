@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import sys
+from collections.abc import AsyncIterator
 from pathlib import Path
+from typing import TypeVar
 
 import pytest
 
@@ -23,6 +26,21 @@ from wristlinkd.cli import main
 from wristlinkd.core.protocol import Haptic, StateReport, UdpWelcome, Welcome
 from wristlinkd.core.recording import format_header, format_row
 
+S = TypeVar("S", WatchWebSocketServer, WatchUdpServer)
+
+
+@contextlib.asynccontextmanager
+async def _serving(kind: type[S]) -> AsyncIterator[tuple[S, WatchInbox]]:
+    """Run a watch server on a free port of 127.0.0.1; yield it and its sink."""
+    inbox = WatchInbox()
+    loop = asyncio.get_running_loop()
+    server = kind("127.0.0.1", 0, registry=registry(), sink=inbox, clock=loop.time)
+    await server.start()
+    try:
+        yield server, inbox
+    finally:
+        await server.close()
+
 
 async def _collect(inbox: WatchInbox, n: int) -> list[float]:
     times: list[float] = []
@@ -34,12 +52,7 @@ async def _collect(inbox: WatchInbox, n: int) -> list[float]:
 @pytest.mark.parametrize("binary", [False, True])
 async def test_stream_over_websocket(binary: bool) -> None:
     """stream() over ws:// sends every sample in order and hears the downlink."""
-    reg, inbox = registry(), WatchInbox()
-    server = WatchWebSocketServer(
-        "127.0.0.1", 0, registry=reg, sink=inbox, clock=asyncio.get_running_loop().time
-    )
-    await server.start()
-    try:
+    async with _serving(WatchWebSocketServer) as (server, inbox):
         samples = [still(i * 10.0) for i in range(40)]
         url = f"ws://127.0.0.1:{server.bound_port}/v1/watch"
         seen: list[object] = []
@@ -58,18 +71,11 @@ async def test_stream_over_websocket(binary: bool) -> None:
         assert any(isinstance(m, StateReport) for m in seen)
         with pytest.raises(ClientError, match="bad_token"):
             await stream(samples[:1], url, "wrong-token-x")
-    finally:
-        await server.close()
 
 
 async def test_stream_over_udp() -> None:
     """stream() over udp:// opens a session and its samples arrive."""
-    reg, inbox = registry(), WatchInbox()
-    server = WatchUdpServer(
-        "127.0.0.1", 0, registry=reg, sink=inbox, clock=asyncio.get_running_loop().time
-    )
-    await server.start()
-    try:
+    async with _serving(WatchUdpServer) as (server, inbox):
         samples = [still(i * 10.0) for i in range(20)]
         pushed = False
 
@@ -97,8 +103,6 @@ async def test_stream_over_udp() -> None:
         assert any(isinstance(m, Haptic) for m in result.messages)
         with pytest.raises(ClientError):
             await stream(samples[:1], "gopher://x", TOKEN)
-    finally:
-        await server.close()
 
 
 def _recording(path: Path, n: int) -> None:
@@ -109,12 +113,7 @@ def _recording(path: Path, n: int) -> None:
 
 async def test_replay_command_streams_a_recording(tmp_path: Path) -> None:
     """`wristlinkd replay FILE --to ws://...` streams it and prints the downlink."""
-    reg, inbox = registry(), WatchInbox()
-    server = WatchWebSocketServer(
-        "127.0.0.1", 0, registry=reg, sink=inbox, clock=asyncio.get_running_loop().time
-    )
-    await server.start()
-    try:
+    async with _serving(WatchWebSocketServer) as (server, inbox):
         rec = tmp_path / "rec.csv"
         _recording(rec, 25)
         proc = await asyncio.create_subprocess_exec(
@@ -130,8 +129,6 @@ async def test_replay_command_streams_a_recording(tmp_path: Path) -> None:
         assert "welcome as pilot" in text
         assert "sent 25 samples" in text
         assert len(await _collect(inbox, 25)) == 25
-    finally:
-        await server.close()
 
 
 def test_replay_command_exit_codes(
