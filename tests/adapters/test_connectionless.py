@@ -16,7 +16,7 @@ from wristlinkd.adapters.connectionless import (
     listen_datagrams,
 )
 from wristlinkd.core.inbox import PeerJoined, PeerLeft, WatchControl
-from wristlinkd.core.peers import Transport
+from wristlinkd.core.peers import WatchTransport
 from wristlinkd.core.protocol import Role
 
 
@@ -42,13 +42,13 @@ async def test_join_replace_leave_and_close_tell_the_sink_once() -> None:
         registry=reg,
         sink=inbox,
         clock=lambda: now[0],
-        transport=Transport.UDP,
+        transport=WatchTransport.UDP,
         on_gone=forgotten.append,
     )
-    first = reg.admit("udp:a", "w1", Transport.UDP, Role.PILOT, 100.0, token=None)
+    first = reg.admit("udp:a", "w1", WatchTransport.UDP, Role.PILOT, 100.0, token=None)
     table.join("udp:a", _Held("w1", first.role), first, 100.0)
     # The same watch again from another address: the registry replaces it.
-    second = reg.admit("udp:b", "w1", Transport.UDP, Role.PILOT, 101.0, token=None)
+    second = reg.admit("udp:b", "w1", WatchTransport.UDP, Role.PILOT, 101.0, token=None)
     assert second.replaced == "udp:a"
     table.join("udp:b", _Held("w1", second.role), second, 101.0)
     assert list(table) == ["udp:b"]
@@ -72,11 +72,11 @@ async def test_the_sweeper_lets_idle_peers_and_peers_dropped_elsewhere_go() -> N
     reg, inbox = registry(peer_timeout_s=0.2), WatchInbox()
     loop = asyncio.get_running_loop()
     table: SessionTable[_Held] = SessionTable(
-        registry=reg, sink=inbox, clock=loop.time, transport=Transport.HTTP
+        registry=reg, sink=inbox, clock=loop.time, transport=WatchTransport.HTTP
     )
     t0 = loop.time()
     for peer, role in (("http:a", Role.PILOT), ("http:b", Role.OBSERVER)):
-        admission = reg.admit(peer, peer, Transport.HTTP, role, t0, token=None)
+        admission = reg.admit(peer, peer, WatchTransport.HTTP, role, t0, token=None)
         table.join(peer, _Held(peer, admission.role), admission, t0)
     reg.leave("http:b", t0, "elsewhere")  # e.g. taken over on another transport
     table.prune(t0)

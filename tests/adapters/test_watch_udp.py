@@ -294,10 +294,12 @@ async def test_a_watch_taken_over_elsewhere_is_pruned(rig: Rig) -> None:
     c = await rig.client()
     await c.hello()
     await next_control(rig.inbox)
-    from wristlinkd.core.peers import Transport
+    from wristlinkd.core.peers import WatchTransport
 
     now = asyncio.get_running_loop().time()
-    rig.registry.admit("ws:x", "w1", Transport.WEBSOCKET, Role.PILOT, now, token=TOKEN)
+    rig.registry.admit(
+        "ws:x", "w1", WatchTransport.WEBSOCKET, Role.PILOT, now, token=TOKEN
+    )
     rig.server.push(StateReport(state="hovering", phase="idle"))
     left = await next_control(rig.inbox)
     assert isinstance(left, PeerLeft)

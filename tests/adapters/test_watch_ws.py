@@ -391,11 +391,11 @@ async def test_replaced_by_the_same_watch_on_another_transport(rig: Rig) -> None
         await _hello(ws)
         await next_control(rig.inbox)
         now = asyncio.get_running_loop().time()
-        from wristlinkd.core.peers import Transport
+        from wristlinkd.core.peers import WatchTransport
         from wristlinkd.core.protocol import Role
 
         admission = rig.registry.admit(
-            "udp:x", "w1", Transport.UDP, Role.PILOT, now, token=None
+            "udp:x", "w1", WatchTransport.UDP, Role.PILOT, now, token=None
         )
         assert admission.replaced is not None
         await ws.send(_imu(1, 0.0))

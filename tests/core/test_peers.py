@@ -10,12 +10,12 @@ from wristlinkd.core.peers import (
     PeerRegistry,
     ReplayWindow,
     TokenBucket,
-    Transport,
+    WatchTransport,
 )
 from wristlinkd.core.protocol import Role
 
 TOKEN = "pairing-token"
-WS, UDP, HTTP = Transport.WEBSOCKET, Transport.UDP, Transport.HTTP
+WS, UDP, HTTP = WatchTransport.WEBSOCKET, WatchTransport.UDP, WatchTransport.HTTP
 
 
 def _reg(**kw: object) -> PeerRegistry:

@@ -9,7 +9,7 @@ import pytest
 from wristlinkd.core.errors import PacketError, PacketErrorCode
 from wristlinkd.core.inbox import AppNotice, PeerJoined
 from wristlinkd.core.machine import TRANSITIONS
-from wristlinkd.core.peers import PeerPolicy, PeerRegistry, Transport
+from wristlinkd.core.peers import PeerPolicy, PeerRegistry, WatchTransport
 from wristlinkd.core.protocol import Role
 from wristlinkd.core.signals import Euler, ImuSample, SignalFrame
 from wristlinkd.core.streams import StreamMonitor
@@ -94,12 +94,12 @@ def test_the_watch_status_is_json_even_after_rejections() -> None:
     """Rejection counts keyed by (transport, code) become "transport/code" keys."""
     reg = PeerRegistry(PeerPolicy(token="a-pairing-token"))
     reg.admit(
-        "ws:1", "w1", Transport.WEBSOCKET, Role.PILOT, 0.0, token="a-pairing-token"
+        "ws:1", "w1", WatchTransport.WEBSOCKET, Role.PILOT, 0.0, token="a-pairing-token"
     )
     for i in range(5):  # below the error limit: the peer stays
         reg.reject(
             "ws:1",
-            Transport.WEBSOCKET,
+            WatchTransport.WEBSOCKET,
             PacketError(PacketErrorCode.SCHEMA, "x"),
             i * 0.1,
         )
@@ -117,7 +117,7 @@ def test_the_watch_status_is_json_even_after_rejections() -> None:
         reg.admit(
             f"ws:{i + 2}",
             f"w{i}",
-            Transport.WEBSOCKET,
+            WatchTransport.WEBSOCKET,
             Role.OBSERVER,
             1.0,
             token="a-pairing-token",

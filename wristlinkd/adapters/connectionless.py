@@ -35,7 +35,7 @@ from typing import Generic, Protocol, TypeVar
 
 from wristlinkd.core.clock import Clock
 from wristlinkd.core.inbox import AppProfile, PeerJoined, PeerLeft, WatchSink
-from wristlinkd.core.peers import Admission, PeerRegistry, Transport
+from wristlinkd.core.peers import Admission, PeerRegistry, WatchTransport
 from wristlinkd.core.protocol import Role
 
 __all__ = ["Address", "Session", "SessionTable", "bound_port", "listen_datagrams"]
@@ -81,7 +81,7 @@ class SessionTable(Generic[S]):
         registry: PeerRegistry,
         sink: WatchSink,
         clock: Clock,
-        transport: Transport,
+        transport: WatchTransport,
         on_gone: Callable[[str], None] | None = None,
     ) -> None:
         self._registry = registry

@@ -61,7 +61,7 @@ from wristlinkd.core.inbox import (
     SamplesReceived,
     WatchSink,
 )
-from wristlinkd.core.peers import PeerRegistry, Transport
+from wristlinkd.core.peers import PeerRegistry, WatchTransport
 from wristlinkd.core.protocol import (
     DEFAULT_LIMITS,
     Bye,
@@ -157,7 +157,7 @@ class WatchHttpServer:
         self._idle_timeout_s = idle_timeout_s
         self._server: asyncio.Server | None = None
         self._peers: SessionTable[_Peer] = SessionTable(
-            registry=registry, sink=sink, clock=clock, transport=Transport.HTTP
+            registry=registry, sink=sink, clock=clock, transport=WatchTransport.HTTP
         )
         self._farewell: str | None = None
         self._counters: dict[str, int] = {}
@@ -490,7 +490,7 @@ class WatchHttpServer:
     ) -> _Peer:
         try:
             admission = self._registry.admit(
-                peer, watch_id, Transport.HTTP, role, now, token=token
+                peer, watch_id, WatchTransport.HTTP, role, now, token=token
             )
         except PacketError as e:  # counted by admit()
             raise _HttpError(_STATUS.get(e.code, 400), e) from None
@@ -502,7 +502,7 @@ class WatchHttpServer:
     def _fail(self, peer: str, error: PacketError, now: float) -> NoReturn:
         """Count, maybe ban, and answer with the error (raises _HttpError)."""
         log.debug("%s: rejected %s: %s", peer, error.code.value, error.detail)
-        if self._registry.reject(peer, Transport.HTTP, error, now):
+        if self._registry.reject(peer, WatchTransport.HTTP, error, now):
             self._peers.gone(peer, PacketErrorCode.TOO_MANY_ERRORS.value, now)
         raise _HttpError(_STATUS.get(error.code, 400), error)
 

@@ -40,7 +40,7 @@ from wristlinkd.adapters.connectionless import (
 from wristlinkd.core.clock import Clock
 from wristlinkd.core.errors import PacketError, PacketErrorCode, UsageError
 from wristlinkd.core.inbox import SamplesReceived, WatchSink
-from wristlinkd.core.peers import PeerRegistry, Transport
+from wristlinkd.core.peers import PeerRegistry, WatchTransport
 from wristlinkd.core.protocol import (
     DEFAULT_LIMITS,
     BinaryImu,
@@ -109,7 +109,7 @@ class WatchUdpServer:
         self._new_session = new_session
         self._transport: asyncio.DatagramTransport | None = None
         self._peers: SessionTable[_Peer] = SessionTable(
-            registry=registry, sink=sink, clock=clock, transport=Transport.UDP
+            registry=registry, sink=sink, clock=clock, transport=WatchTransport.UDP
         )
         self._seq = 0
         self._nonces: OrderedDict[bytes, tuple[str, int]] = OrderedDict()
@@ -146,10 +146,10 @@ class WatchUdpServer:
         except PacketError as e:
             log.debug("%s: rejected %s: %s", peer, e.code.value, e.detail)
             if e.code in _STALE or (e.code in _BEFORE_TAG and peer in self._peers):
-                self._registry.count(Transport.UDP, e.code)  # unproven: see above
+                self._registry.count(WatchTransport.UDP, e.code)  # unproven: see above
                 closed = False
             else:
-                closed = self._registry.reject(peer, Transport.UDP, e, now)
+                closed = self._registry.reject(peer, WatchTransport.UDP, e, now)
             # Reply only to a paired address, or to a sender whose tag verified
             # (it holds the token); never larger than the datagram.
             if peer in self._peers or e.code not in _BEFORE_TAG:
@@ -172,7 +172,7 @@ class WatchUdpServer:
             self._peers.leave(peer, "new hello", now)
         try:
             admission = self._registry.admit(
-                peer, hello.watch_id, Transport.UDP, hello.role, now, token=None
+                peer, hello.watch_id, WatchTransport.UDP, hello.role, now, token=None
             )
         except PacketError as e:  # counted by admit(); the sender proved the token
             log.info("%s: refused: %s", peer, e.code.value)

@@ -73,7 +73,7 @@ from wristlinkd.core.clock import Clock
 from wristlinkd.core.errors import PacketError, PacketErrorCode
 from wristlinkd.core.inbox import PeerJoined, PeerLeft, SamplesReceived, WatchSink
 from wristlinkd.core.pages import page_headers
-from wristlinkd.core.peers import PeerRegistry, Transport
+from wristlinkd.core.peers import PeerRegistry, WatchTransport
 from wristlinkd.core.protocol import (
     DEFAULT_LIMITS,
     Batch,
@@ -318,7 +318,7 @@ class WatchWebSocketServer:
             await self._close_silent_pilot(self._clock())
 
     async def _close_silent_pilot(self, now: float) -> None:
-        peer = self._registry.silent_pilot(now, Transport.WEBSOCKET)
+        peer = self._registry.silent_pilot(now, WatchTransport.WEBSOCKET)
         p = self._peers.get(peer) if peer is not None else None
         if p is None:
             return
@@ -373,7 +373,9 @@ class WatchWebSocketServer:
         """Send the error, count it; return True when the peer was closed."""
         log.debug("%s: rejected %s: %s", p.peer, error.code.value, error.detail)
         await p.conn.send(encode_json(error_reply(error)))
-        if self._registry.reject(p.peer, Transport.WEBSOCKET, error, self._clock()):
+        if self._registry.reject(
+            p.peer, WatchTransport.WEBSOCKET, error, self._clock()
+        ):
             log.warning("%s: too many bad packets; closing", p.peer)
             final = PacketError(
                 PacketErrorCode.TOO_MANY_ERRORS, "too many bad packets; closing"
@@ -388,7 +390,9 @@ class WatchWebSocketServer:
         """Refuse a hello: error reply, count (admit() counts its own), close 1008."""
         log.info("%s: refused: %s", p.peer, error.code.value)
         if count:
-            self._registry.reject(p.peer, Transport.WEBSOCKET, error, self._clock())
+            self._registry.reject(
+                p.peer, WatchTransport.WEBSOCKET, error, self._clock()
+            )
         if error.code is PacketErrorCode.BAD_TOKEN:
             self._guessed(str(p.conn.remote_address[0]))
         await p.conn.send(encode_json(error_reply(error)))
@@ -448,7 +452,7 @@ class WatchWebSocketServer:
             admission = self._registry.admit(
                 p.peer,
                 hello.watch_id,
-                Transport.WEBSOCKET,
+                WatchTransport.WEBSOCKET,
                 hello.wanted_role,
                 self._clock(),
                 token=hello.token,

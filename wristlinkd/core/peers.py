@@ -47,12 +47,12 @@ __all__ = [
     "PeerRegistry",
     "ReplayWindow",
     "TokenBucket",
-    "Transport",
     "WatchLinkStatus",
+    "WatchTransport",
 ]
 
 
-class Transport(StrEnum):
+class WatchTransport(StrEnum):
     """How a peer reaches the daemon."""
 
     WEBSOCKET = "websocket"
@@ -63,7 +63,9 @@ class Transport(StrEnum):
 
 
 #: Transports without a connection: peers expire when idle.
-CONNECTIONLESS = frozenset({Transport.UDP, Transport.HTTP, Transport.APP_UDP})
+CONNECTIONLESS = frozenset(
+    {WatchTransport.UDP, WatchTransport.HTTP, WatchTransport.APP_UDP}
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -219,7 +221,7 @@ class PeerInfo:
 
     peer: str
     watch_id: str
-    transport: Transport
+    transport: WatchTransport
     role: Role
     joined_at_s: float
     last_valid_at_s: float
@@ -252,7 +254,7 @@ class WatchLinkStatus:
 class _Peer:
     peer: str
     watch_id: str
-    transport: Transport
+    transport: WatchTransport
     role: Role
     joined_at: float
     last_valid_at: float
@@ -303,7 +305,7 @@ class PeerRegistry:
         p = self._peers.get(peer)
         return None if p is None else p.watch_id
 
-    def peers(self, transport: Transport | None = None) -> tuple[str, ...]:
+    def peers(self, transport: WatchTransport | None = None) -> tuple[str, ...]:
         """Return the connected peer ids (of one transport)."""
         return tuple(
             p.peer
@@ -344,7 +346,7 @@ class PeerRegistry:
         self,
         peer: str,
         watch_id: str,
-        transport: Transport,
+        transport: WatchTransport,
         wanted: Role,
         now: float,
         *,
@@ -385,7 +387,7 @@ class PeerRegistry:
             samples=TokenBucket(p.max_sample_rate_hz, p.sample_burst, now),
             messages=TokenBucket(p.max_message_rate_hz, p.message_burst, now),
             replay=ReplayWindow(p.replay_window)
-            if transport is Transport.UDP
+            if transport is WatchTransport.UDP
             else None,
         )
         if role is Role.PILOT:
@@ -465,7 +467,7 @@ class PeerRegistry:
             self._pilot = None
         self._events.append(PeerEvent(now, peer, p.watch_id, "left", reason))
 
-    def expire(self, now: float, transport: Transport) -> list[str]:
+    def expire(self, now: float, transport: WatchTransport) -> list[str]:
         """Remove ``transport``'s peers idle for ``peer_timeout_s``; return them.
 
         Only connectionless transports expire (a WebSocket peer leaves when
@@ -485,7 +487,7 @@ class PeerRegistry:
             del self._banned[key]
         return gone
 
-    def silent_pilot(self, now: float, transport: Transport) -> str | None:
+    def silent_pilot(self, now: float, transport: WatchTransport) -> str | None:
         """Return the pilot if it is on ``transport`` and silent too long.
 
         Silent: no valid data for ``peer_timeout_s`` (since it joined, if it
@@ -501,7 +503,7 @@ class PeerRegistry:
         return p.peer
 
     def departures(
-        self, now: float, transport: Transport, known: Iterable[str]
+        self, now: float, transport: WatchTransport, known: Iterable[str]
     ) -> list[tuple[str, str]]:
         """Return ``(peer, reason)`` for a server's peers that are gone.
 
@@ -583,7 +585,7 @@ class PeerRegistry:
             p.last_valid_at = now
 
     def reject(
-        self, peer: str, transport: Transport, error: PacketError, now: float
+        self, peer: str, transport: WatchTransport, error: PacketError, now: float
     ) -> bool:
         """Count a rejected packet; return True when the peer must now be closed.
 
@@ -617,6 +619,6 @@ class PeerRegistry:
             self._banned[peer] = now + self.policy.ban_s
         return True
 
-    def count(self, transport: Transport, code: PacketErrorCode) -> None:
+    def count(self, transport: WatchTransport, code: PacketErrorCode) -> None:
         """Count a rejection that belongs to no peer (e.g. a forged datagram)."""
         self._rejected[(transport.value, code.value)] += 1

@@ -50,7 +50,7 @@ from wristlinkd.core.inbox import (
     SamplesReceived,
     WatchSink,
 )
-from wristlinkd.core.peers import PeerRegistry, Transport
+from wristlinkd.core.peers import PeerRegistry, WatchTransport
 from wristlinkd.core.protocol import Haptic, Role, StateReport
 
 __all__ = ["PROFILE", "SensaGramServer"]
@@ -107,7 +107,7 @@ class SensaGramServer:
             registry=registry,
             sink=sink,
             clock=clock,
-            transport=Transport.APP_UDP,
+            transport=WatchTransport.APP_UDP,
             on_gone=self._forget,
         )
         self.ignored = 0
@@ -197,7 +197,7 @@ class SensaGramServer:
             if peer not in self._phones:
                 try:
                     admission = self._registry.admit(
-                        peer, peer, Transport.APP_UDP, Role.PILOT, now, token=None
+                        peer, peer, WatchTransport.APP_UDP, Role.PILOT, now, token=None
                     )
                 except PacketError:  # busy or pilot taken: admit() counted it
                     return
@@ -209,6 +209,6 @@ class SensaGramServer:
             if self._registry.accept(peer, self._seq[peer], 1, now):
                 self._sink.put_samples(SamplesReceived(peer, peer, (sample,), now))
         except PacketError as e:
-            if self._registry.reject(peer, Transport.APP_UDP, e, now):
+            if self._registry.reject(peer, WatchTransport.APP_UDP, e, now):
                 log.warning("%s: too many bad datagrams; ignoring it for a while", peer)
                 self._phones.gone(peer, "too_many_errors", now)

@@ -66,7 +66,7 @@ from wristlinkd.core.inbox import (
     SamplesReceived,
     WatchSink,
 )
-from wristlinkd.core.peers import PeerRegistry, Transport
+from wristlinkd.core.peers import PeerRegistry, WatchTransport
 from wristlinkd.core.protocol import Haptic, Role, StateReport
 
 __all__ = ["FALLBACK_TYPES", "PROFILE", "SensorServerClient", "connect_url"]
@@ -234,7 +234,7 @@ class SensorServerClient:
                 except PacketError as e:
                     log.debug("%s: rejected %s", self.peer, e.code.value)
                     if admission_role is not None and self._registry.reject(
-                        self.peer, Transport.APP, e, now
+                        self.peer, WatchTransport.APP, e, now
                     ):
                         reason = "too_many_errors"
                         log.warning("%s: too many bad events; reconnecting", self.peer)
@@ -272,7 +272,12 @@ class SensorServerClient:
     def _admit(self, now: float) -> Role | None:
         try:
             admission = self._registry.admit(
-                self.peer, self.watch_id, Transport.APP, Role.PILOT, now, token=None
+                self.peer,
+                self.watch_id,
+                WatchTransport.APP,
+                Role.PILOT,
+                now,
+                token=None,
             )
         except PacketError as e:
             log.warning("%s: refused: %s", self.peer, e.detail)
