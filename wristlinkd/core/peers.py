@@ -41,18 +41,18 @@ from wristlinkd.core.protocol import Role
 
 __all__ = [
     "Admission",
-    "LinkStatus",
     "PeerEvent",
     "PeerInfo",
     "PeerPolicy",
     "PeerRegistry",
     "ReplayWindow",
     "TokenBucket",
-    "Transport",
+    "WatchLinkStatus",
+    "WatchTransport",
 ]
 
 
-class Transport(StrEnum):
+class WatchTransport(StrEnum):
     """How a peer reaches the daemon."""
 
     WEBSOCKET = "websocket"
@@ -63,7 +63,9 @@ class Transport(StrEnum):
 
 
 #: Transports without a connection: peers expire when idle.
-CONNECTIONLESS = frozenset({Transport.UDP, Transport.HTTP, Transport.APP_UDP})
+CONNECTIONLESS = frozenset(
+    {WatchTransport.UDP, WatchTransport.HTTP, WatchTransport.APP_UDP}
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -219,7 +221,7 @@ class PeerInfo:
 
     peer: str
     watch_id: str
-    transport: Transport
+    transport: WatchTransport
     role: Role
     joined_at_s: float
     last_valid_at_s: float
@@ -228,7 +230,7 @@ class PeerInfo:
 
 
 @dataclass(frozen=True, slots=True)
-class LinkStatus:
+class WatchLinkStatus:
     """A snapshot of the watch link for the status page and metrics.
 
     Attributes:
@@ -252,7 +254,7 @@ class LinkStatus:
 class _Peer:
     peer: str
     watch_id: str
-    transport: Transport
+    transport: WatchTransport
     role: Role
     joined_at: float
     last_valid_at: float
@@ -303,7 +305,7 @@ class PeerRegistry:
         p = self._peers.get(peer)
         return None if p is None else p.watch_id
 
-    def peers(self, transport: Transport | None = None) -> tuple[str, ...]:
+    def peers(self, transport: WatchTransport | None = None) -> tuple[str, ...]:
         """Return the connected peer ids (of one transport)."""
         return tuple(
             p.peer
@@ -311,9 +313,9 @@ class PeerRegistry:
             if transport is None or p.transport is transport
         )
 
-    def status(self) -> LinkStatus:
+    def status(self) -> WatchLinkStatus:
         """Return a snapshot for the status page."""
-        return LinkStatus(
+        return WatchLinkStatus(
             pilot=self._pilot,
             peers=tuple(
                 PeerInfo(
@@ -344,7 +346,7 @@ class PeerRegistry:
         self,
         peer: str,
         watch_id: str,
-        transport: Transport,
+        transport: WatchTransport,
         wanted: Role,
         now: float,
         *,
@@ -367,44 +369,13 @@ class PeerRegistry:
                 PILOT_TAKEN. The refusal is counted and recorded.
         """
         try:
-            return self._admit(peer, watch_id, transport, wanted, now, token)
+            role, message, replaced = self._grant(peer, watch_id, wanted, token)
         except PacketError as e:
             self._rejected[(transport.value, e.code.value)] += 1
             self._events.append(PeerEvent(now, peer, watch_id, "refused", e.code.value))
             raise
-
-    def _admit(
-        self,
-        peer: str,
-        watch_id: str,
-        transport: Transport,
-        wanted: Role,
-        now: float,
-        token: str | None,
-    ) -> Admission:
-        if token is not None and not self.check_token(token):
-            raise PacketError(PacketErrorCode.BAD_TOKEN, "wrong pairing token")
-        if peer in self._peers:
-            raise PacketError(PacketErrorCode.UNEXPECTED, "already said hello")
-        replaced = next(
-            (p for p in self._peers.values() if p.watch_id == watch_id), None
-        )
-        if replaced is None and len(self._peers) >= self.policy.max_peers:
-            raise PacketError(PacketErrorCode.BUSY, "too many watches connected")
-        role, message = wanted, ""
         if replaced is not None:
-            role = replaced.role if wanted is Role.PILOT else Role.OBSERVER
-            self._drop(replaced.peer, now, "replaced")
-            if role is not wanted:
-                message = "the pilot is another watch; you are observing"
-        elif wanted is Role.PILOT and self._pilot is not None:
-            if self.policy.second_pilot == "refuse":
-                pilot_id = self._peers[self._pilot].watch_id
-                raise PacketError(
-                    PacketErrorCode.PILOT_TAKEN, f"{pilot_id} is flying this vehicle"
-                )
-            role = Role.OBSERVER
-            message = "another watch is the pilot; you are observing"
+            self._drop(replaced, now, "replaced")
         p = self.policy
         self._peers[peer] = _Peer(
             peer=peer,
@@ -416,13 +387,47 @@ class PeerRegistry:
             samples=TokenBucket(p.max_sample_rate_hz, p.sample_burst, now),
             messages=TokenBucket(p.max_message_rate_hz, p.message_burst, now),
             replay=ReplayWindow(p.replay_window)
-            if transport is Transport.UDP
+            if transport is WatchTransport.UDP
             else None,
         )
         if role is Role.PILOT:
             self._pilot = peer
         self._events.append(PeerEvent(now, peer, watch_id, "joined", role.name.lower()))
-        return Admission(role, message, replaced.peer if replaced else None)
+        return Admission(role, message, replaced)
+
+    def _grant(
+        self, peer: str, watch_id: str, wanted: Role, token: str | None
+    ) -> tuple[Role, str, str | None]:
+        """Return the role, why it differs, and the peer replaced; change nothing.
+
+        Raises:
+            PacketError: the refusals :meth:`admit` lists.
+        """
+        if token is not None and not self.check_token(token):
+            raise PacketError(PacketErrorCode.BAD_TOKEN, "wrong pairing token")
+        if peer in self._peers:
+            raise PacketError(PacketErrorCode.UNEXPECTED, "already said hello")
+        replaced = next(
+            (p for p in self._peers.values() if p.watch_id == watch_id), None
+        )
+        if replaced is not None:  # the same watch again: it keeps a pilot's role
+            role = replaced.role if wanted is Role.PILOT else Role.OBSERVER
+            message = (
+                ""
+                if role is wanted
+                else "the pilot is another watch; you are observing"
+            )
+            return role, message, replaced.peer
+        if len(self._peers) >= self.policy.max_peers:
+            raise PacketError(PacketErrorCode.BUSY, "too many watches connected")
+        if wanted is Role.PILOT and self._pilot is not None:
+            if self.policy.second_pilot == "refuse":
+                pilot_id = self._peers[self._pilot].watch_id
+                raise PacketError(
+                    PacketErrorCode.PILOT_TAKEN, f"{pilot_id} is flying this vehicle"
+                )
+            return Role.OBSERVER, "another watch is the pilot; you are observing", None
+        return wanted, "", None
 
     def open_session(self, peer: str, session: int) -> None:
         """Bind a UDP session id (from the welcome) to an admitted peer.
@@ -462,7 +467,7 @@ class PeerRegistry:
             self._pilot = None
         self._events.append(PeerEvent(now, peer, p.watch_id, "left", reason))
 
-    def expire(self, now: float, transport: Transport) -> list[str]:
+    def expire(self, now: float, transport: WatchTransport) -> list[str]:
         """Remove ``transport``'s peers idle for ``peer_timeout_s``; return them.
 
         Only connectionless transports expire (a WebSocket peer leaves when
@@ -482,7 +487,7 @@ class PeerRegistry:
             del self._banned[key]
         return gone
 
-    def silent_pilot(self, now: float, transport: Transport) -> str | None:
+    def silent_pilot(self, now: float, transport: WatchTransport) -> str | None:
         """Return the pilot if it is on ``transport`` and silent too long.
 
         Silent: no valid data for ``peer_timeout_s`` (since it joined, if it
@@ -498,7 +503,7 @@ class PeerRegistry:
         return p.peer
 
     def departures(
-        self, now: float, transport: Transport, known: Iterable[str]
+        self, now: float, transport: WatchTransport, known: Iterable[str]
     ) -> list[tuple[str, str]]:
         """Return ``(peer, reason)`` for a server's peers that are gone.
 
@@ -580,7 +585,7 @@ class PeerRegistry:
             p.last_valid_at = now
 
     def reject(
-        self, peer: str, transport: Transport, error: PacketError, now: float
+        self, peer: str, transport: WatchTransport, error: PacketError, now: float
     ) -> bool:
         """Count a rejected packet; return True when the peer must now be closed.
 
@@ -614,6 +619,6 @@ class PeerRegistry:
             self._banned[peer] = now + self.policy.ban_s
         return True
 
-    def count(self, transport: Transport, code: PacketErrorCode) -> None:
+    def count(self, transport: WatchTransport, code: PacketErrorCode) -> None:
         """Count a rejection that belongs to no peer (e.g. a forged datagram)."""
         self._rejected[(transport.value, code.value)] += 1

@@ -42,7 +42,7 @@ import json
 import logging
 import re
 import urllib.parse
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
@@ -56,6 +56,7 @@ from wristlinkd.adapters.apps.android import (
     ROTATION,
     AndroidEventCombiner,
 )
+from wristlinkd.core.clock import Clock
 from wristlinkd.core.errors import PacketError
 from wristlinkd.core.inbox import (
     AppNotice,
@@ -65,14 +66,13 @@ from wristlinkd.core.inbox import (
     SamplesReceived,
     WatchSink,
 )
-from wristlinkd.core.peers import PeerRegistry, Transport
+from wristlinkd.core.peers import PeerRegistry, WatchTransport
 from wristlinkd.core.protocol import Haptic, Role, StateReport
 
 __all__ = ["FALLBACK_TYPES", "PROFILE", "SensorServerClient", "connect_url"]
 
 log = logging.getLogger(__name__)
 
-Clock = Callable[[], float]
 
 #: Where SensorServer's person changes what the stream check reports.
 PROFILE = AppProfile(
@@ -234,7 +234,7 @@ class SensorServerClient:
                 except PacketError as e:
                     log.debug("%s: rejected %s", self.peer, e.code.value)
                     if admission_role is not None and self._registry.reject(
-                        self.peer, Transport.APP, e, now
+                        self.peer, WatchTransport.APP, e, now
                     ):
                         reason = "too_many_errors"
                         log.warning("%s: too many bad events; reconnecting", self.peer)
@@ -272,7 +272,12 @@ class SensorServerClient:
     def _admit(self, now: float) -> Role | None:
         try:
             admission = self._registry.admit(
-                self.peer, self.watch_id, Transport.APP, Role.PILOT, now, token=None
+                self.peer,
+                self.watch_id,
+                WatchTransport.APP,
+                Role.PILOT,
+                now,
+                token=None,
             )
         except PacketError as e:
             log.warning("%s: refused: %s", self.peer, e.detail)
