@@ -7,7 +7,7 @@ import math
 import pytest
 
 from wristlinkd.daemon.latency import LatencyRing, LatencyTrace
-from wristlinkd.scenario.latency import LatencyRecords, exact_quantile_ms, match_acks
+from wristlinkd.scenario.latency import LatencyRecords, exact_quantile, match_acks
 
 
 def test_the_ring_keeps_the_newest_and_counts_what_was_overwritten() -> None:
@@ -45,10 +45,10 @@ def test_every_sample_a_setpoint_reflects_gets_its_own_record() -> None:
 def test_exact_quantiles_are_order_statistics() -> None:
     """p50 and p99 of 1..100 ms are the sample's own, not a bucket's guess."""
     values = [float(v) for v in range(1, 101)]
-    assert exact_quantile_ms(values, 0.5) == pytest.approx(50.5)
-    assert exact_quantile_ms(values, 0.99) == pytest.approx(99.01)
-    assert exact_quantile_ms(values, 1.0) == 100.0
-    assert math.isnan(exact_quantile_ms([], 0.99))
+    assert exact_quantile(values, 0.5) == pytest.approx(50.5)
+    assert exact_quantile(values, 0.99) == pytest.approx(99.01)
+    assert exact_quantile(values, 1.0) == 100.0
+    assert math.isnan(exact_quantile([], 0.99))
 
 
 def test_each_ack_takes_the_first_later_arrival_at_the_watch() -> None:

@@ -1,41 +1,49 @@
 """A bug in the control tick: the runner holds and keeps streaming safe setpoints.
 
-The daemon runs in this process (:class:`~wristlinkd.scenario.rig.
+The daemon runs in this process (:class:`~wristlinkd.scenario.daemons.
 InProcessDaemon`) with a runner whose control law, recogniser or machine has
-a switchable bug in it (``DaemonOptions.runner_factory``); everything else
-is real: the simulator process, sockets, the flight log.
+a bug in it that this module's :class:`~wristlinkd.scenario.bugs.Bugs`
+switches (``DaemonOptions.runner_factory``); everything else is real: the
+simulator process, sockets, the flight log.
 """
 
 from __future__ import annotations
 
-import asyncio
 import itertools
-import time
 from collections.abc import AsyncIterator
 from pathlib import Path
 
 import pytest
 import pytest_asyncio
 
-from wristlinkd.scenario.bugs import Bugs, buggy_runner
-from wristlinkd.scenario.pilot import ScriptedPilot
-from wristlinkd.scenario.rig import (
-    Rig,
-    RigSettings,
+from wristlinkd.scenario.bugs import Bug, Bugs
+from wristlinkd.scenario.flightlog import read_setpoints
+from wristlinkd.scenario.flights import (
+    fly_until_the_control_task_dies,
     fly_with_a_bug,
-    read_setpoints,
     to_teleoperation,
 )
+from wristlinkd.scenario.pilot import ScriptedPilot
+from wristlinkd.scenario.rig import Rig, RigSettings
 
 pytestmark = [pytest.mark.slow, pytest.mark.asyncio(loop_scope="module")]
 
 
+@pytest.fixture(scope="module")
+def bugs() -> Bugs:
+    """The switches of the rig's buggy runner (all off between tests)."""
+    return Bugs()
+
+
 @pytest_asyncio.fixture(scope="module", loop_scope="module")
-async def rig(tmp_path_factory: pytest.TempPathFactory) -> AsyncIterator[Rig]:
+async def rig(
+    tmp_path_factory: pytest.TempPathFactory, bugs: Bugs
+) -> AsyncIterator[Rig]:
     """A flying rig whose daemon runs here, with the buggy runner."""
     directory: Path = tmp_path_factory.mktemp("bug-rig")
     settings = RigSettings(
-        runner_factory=buggy_runner, sections={"safety": {"land_after_s": 30.0}}
+        runner_factory=bugs.runner_factory(),
+        sections={"safety": {"land_after_s": 30.0}},
     )
     async with Rig(directory, settings) as r:
         yield r
@@ -57,10 +65,12 @@ def assert_safe_stream(rig: Rig, since: float) -> None:
     assert all(s.is_zero for s in after), "motion after the fault"
 
 
-async def test_a_bug_in_the_control_law(rig: Rig, pilot: ScriptedPilot) -> None:
+async def test_a_bug_in_the_control_law(
+    rig: Rig, pilot: ScriptedPilot, bugs: Bugs
+) -> None:
     """The law raises: one ERROR with its traceback, hold, zero setpoints stream on."""
     errors = len(rig.d.error_lines)
-    since = await fly_with_a_bug(rig, pilot, "law")
+    since = await fly_with_a_bug(rig, pilot, bugs, Bug.LAW)
     assert_safe_stream(rig, since)
     s = await rig.status()
     assert s["state"] == "hovering"
@@ -74,12 +84,12 @@ async def test_a_bug_in_the_control_law(rig: Rig, pilot: ScriptedPilot) -> None:
 
 
 async def test_a_recogniser_failing_on_every_sample(
-    rig: Rig, pilot: ScriptedPilot
+    rig: Rig, pilot: ScriptedPilot, bugs: Bugs
 ) -> None:
     """100 samples, 100 faults: one traceback, alarms at their period, safe stream."""
     errors = len(rig.d.error_lines)
     faults = (await rig.status())["counters"]["faults"]
-    since = await fly_with_a_bug(rig, pilot, "recogniser")
+    since = await fly_with_a_bug(rig, pilot, bugs, Bug.RECOGNISER)
     assert_safe_stream(rig, since)
     s = await rig.status()
     assert s["counters"]["faults"] - faults > 50
@@ -90,13 +100,13 @@ async def test_a_recogniser_failing_on_every_sample(
 
 
 async def test_a_fusion_yielding_nan_fails_closed(
-    rig: Rig, pilot: ScriptedPilot
+    rig: Rig, pilot: ScriptedPilot, bugs: Bugs
 ) -> None:
     """NaN angles reach the runner for 2 s: zero setpoints stream on, the pilot
     feels the alarm and reads why, every one is counted, nothing is an ERROR."""
     errors = len(rig.d.error_lines)
     bad = (await rig.status())["counters"]["non_finite_inputs"]
-    since = await fly_with_a_bug(rig, pilot, "nan")
+    since = await fly_with_a_bug(rig, pilot, bugs, Bug.NAN)
     assert_safe_stream(rig, since)
     s = await rig.status()
     assert s["state"] == "hovering"
@@ -109,21 +119,14 @@ async def test_a_fusion_yielding_nan_fails_closed(
     assert not (await rig.status())["failsafe"]
 
 
-async def test_a_bug_the_runner_cannot_catch(rig: Rig, pilot: ScriptedPilot) -> None:
+async def test_a_bug_the_runner_cannot_catch(
+    rig: Rig, pilot: ScriptedPilot, bugs: Bugs
+) -> None:
     """The control task dies: the daemon zeroes and lands before it exits 70.
 
     (Runs last in the module: the daemon is gone after it.)
     """
-    await to_teleoperation(pilot, rig.status)
-    await pilot.tilt(roll_rad=0.35, ramp_s=0.5, hold_s=0.5, back=False)
-    killed = time.time()
-    Bugs.deadline = True
-    try:
-        async with asyncio.timeout(30):
-            while rig.d.running:
-                await pilot.send(pilot.motion.hold(0.1, roll_rad=0.35))
-    finally:
-        Bugs.deadline = False
+    killed = await fly_until_the_control_task_dies(rig, pilot, bugs)
     assert await rig.d.stop() == 70
     assert any("internal error; stopping" in line for line in rig.d.error_lines)
     last = [s for s in read_setpoints(rig.tlog_directory) if s.wall_s > killed]

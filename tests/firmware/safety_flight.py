@@ -48,8 +48,9 @@ from tests.support.firmware_rig import FirmwareRig
 from wristlinkd.adapters.vehicle.autopilots import PX4_AUTO_LOITER, FlightMode
 from wristlinkd.adapters.vehicle.base import Autopilot
 from wristlinkd.core.protocol import Haptic, StateReport
+from wristlinkd.scenario.flightlog import SentSetpoint, read_setpoints
+from wristlinkd.scenario.flights import to_teleoperation
 from wristlinkd.scenario.pilot import PilotError, Received, ScriptedPilot
-from wristlinkd.scenario.rig import SentSetpoint, read_setpoints, to_teleoperation
 
 __all__ = [
     "CUT_S",

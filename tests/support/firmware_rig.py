@@ -39,14 +39,10 @@ from tests.support.firmware import Sitl, run_sitl
 from wristlinkd.adapters.vehicle.autopilots import FlightMode
 from wristlinkd.adapters.vehicle.base import Autopilot
 from wristlinkd.core.forearm import Person
+from wristlinkd.scenario.daemons import DaemonProcess
 from wristlinkd.scenario.motion import WatchMotion, personal_model
 from wristlinkd.scenario.pilot import ScriptedPilot
-from wristlinkd.scenario.rig import (
-    RIG_TOKEN,
-    DaemonProcess,
-    free_port,
-    render_toml,
-)
+from wristlinkd.scenario.rig import RIG_TOKEN, free_port, render_toml
 
 __all__ = ["FirmwareRig", "GroundStation", "LinkCut"]
 

@@ -27,7 +27,12 @@ from pathlib import Path
 from typing import Any
 
 from wristlinkd.config import VehicleConfig
-from wristlinkd.scenario.bugs import Bugs, buggy_runner
+from wristlinkd.scenario.bugs import Bug, Bugs
+from wristlinkd.scenario.flightlog import read_setpoints
+from wristlinkd.scenario.flights import (
+    fly_until_the_control_task_dies,
+    fly_with_a_bug,
+)
 from wristlinkd.scenario.flood import (
     AttackerProcess,
     RssSampler,
@@ -43,15 +48,7 @@ from wristlinkd.scenario.latency import (
 from wristlinkd.scenario.netfaults import LinkFaults, UdpFaultProxy, WsFaultProxy
 from wristlinkd.scenario.pilot import PilotError, ScriptedPilot
 from wristlinkd.scenario.processfaults import kill_in_flight, stop_mid_flip
-from wristlinkd.scenario.rig import (
-    RIG_TOKEN,
-    Rig,
-    RigSettings,
-    fly_with_a_bug,
-    percentile,
-    read_setpoints,
-    to_teleoperation,
-)
+from wristlinkd.scenario.rig import RIG_TOKEN, Rig, RigSettings
 from wristlinkd.scenario.vehiclefaults import Fault, vehicle_fault
 from wristlinkd.scenario.watchfaults import WatchFaultPlan, watch_fault
 
@@ -284,7 +281,7 @@ async def _latency(
 
 
 def _p(run: LatencyRun, q: float) -> float | None:
-    return _ms(percentile(run.latencies_s, q))
+    return _ms(run.quantile_s(q))
 
 
 async def _input(directory: Path, args: argparse.Namespace) -> dict[str, object]:
@@ -332,10 +329,10 @@ async def _input(directory: Path, args: argparse.Namespace) -> dict[str, object]
                 "rejections_by_reason": rejected,
                 "rejections_by_transport": _by_transport(rejected),
                 "udp_dropped_by_kernel_under_attack": _minus(kernel1, kernel0),
-                "pilot_latency_p50_ms_baseline": _p(base, 50),
-                "pilot_latency_p99_ms_baseline": _p(base, 99),
-                "pilot_latency_p50_ms_under_attack": _p(attacked, 50),
-                "pilot_latency_p99_ms_under_attack": _p(attacked, 99),
+                "pilot_latency_p50_ms_baseline": _p(base, 0.5),
+                "pilot_latency_p99_ms_baseline": _p(base, 0.99),
+                "pilot_latency_p50_ms_under_attack": _p(attacked, 0.5),
+                "pilot_latency_p99_ms_under_attack": _p(attacked, 0.99),
                 "pilot_steps_baseline": len(base.latencies_s),
                 "pilot_steps_under_attack": len(attacked.latencies_s),
                 "pilot_steps_unmatched": base.unmatched + attacked.unmatched,
@@ -375,8 +372,8 @@ async def _input(directory: Path, args: argparse.Namespace) -> dict[str, object]
         kernel1 = udp_receive_buffer_drops()
         await pilot.still(2.0)
         rss_after = rig.process.rss_kb() or 0
-        base_p99 = percentile(base.latencies_s, 99)
-        flood_p99 = percentile(flooded.latencies_s, 99)
+        base_p99 = base.quantile_s(0.99)
+        flood_p99 = flooded.quantile_s(0.99)
         out.update(
             {
                 "flood_pps": args.flood_pps,
@@ -400,7 +397,7 @@ async def _input(directory: Path, args: argparse.Namespace) -> dict[str, object]
                 if base_p99
                 else None,
                 "pilot_latency_factor_under_attack": round(
-                    percentile(attacked.latencies_s, 99) / base_p99, 2
+                    attacked.quantile_s(0.99) / base_p99, 2
                 )
                 if base_p99
                 else None,
@@ -500,23 +497,24 @@ async def _process(directory: Path, args: argparse.Namespace) -> dict[str, objec
 
 
 async def _bugs(directory: Path, args: argparse.Namespace) -> dict[str, object]:
+    bugs = Bugs()
     settings = RigSettings(
-        runner_factory=buggy_runner,
+        runner_factory=bugs.runner_factory(),
         seed=args.seed,
         sections={"safety": {"land_after_s": 60.0}},
     )
     rows: list[dict[str, object]] = []
     async with Rig(directory, settings) as rig, rig.pilot() as pilot:
-        for bug in ("law", "recogniser"):
+        for bug in (Bug.LAW, Bug.RECOGNISER):
             errors = len(rig.d.error_lines)
             faults = (await rig.status())["counters"]["faults"]
-            since = await fly_with_a_bug(rig, pilot, bug)
+            since = await fly_with_a_bug(rig, pilot, bugs, bug)
             after = [s for s in read_setpoints(rig.tlog_directory) if s.wall_s > since]
             s = await rig.status()
             rows.append(
                 {
                     "bug": "raises in the "
-                    + ("control law" if bug == "law" else "recogniser"),
+                    + ("control law" if bug is Bug.LAW else "recogniser"),
                     "first_zero_ms": _ms(
                         next((x.wall_s - since for x in after if x.is_zero), None)
                     ),
@@ -535,14 +533,7 @@ async def _bugs(directory: Path, args: argparse.Namespace) -> dict[str, object]:
                     "state": s["state"],
                 }
             )
-        await to_teleoperation(pilot, rig.status)
-        await pilot.tilt(roll_rad=0.35, ramp_s=0.5, hold_s=0.5, back=False)
-        Bugs.deadline = True
-        try:
-            while rig.d.running:
-                await pilot.send(pilot.motion.hold(0.1, roll_rad=0.35))
-        finally:
-            Bugs.deadline = False
+        await fly_until_the_control_task_dies(rig, pilot, bugs)
         code = await rig.d.stop()
         mode = (await rig.sim_status())["mode"]
     rows.append(

@@ -71,7 +71,7 @@ from wristlinkd.scenario.latency import (
     LatencyRecords,
     LoopbackMavlink,
     WakeupBaseline,
-    exact_quantile_ms,
+    exact_quantile,
     match_acks,
 )
 from wristlinkd.scenario.motion import WatchMotion, personal_model
@@ -312,8 +312,8 @@ async def _measure(args: argparse.Namespace, work: Path) -> dict[str, object]:
         active_s = max(0.0, cpu_s - idle_ms_per_s * elapsed / 1000.0)
         per_sample = 1e6 / max(samples, 1.0)
         period_ms = 1000.0 * period_s
-        setpoint_p99 = exact_quantile_ms(setpoint_ms, 0.99)
-        haptic_p99 = exact_quantile_ms(ack_ms, 0.99)
+        setpoint_p99 = exact_quantile(setpoint_ms, 0.99)
+        haptic_p99 = exact_quantile(ack_ms, 0.99)
         profile: dict[str, object] = {}
         if args.profile is not None:
             stacks = (args.profile / "daemon.pyspy.txt").read_text().splitlines()
@@ -327,20 +327,18 @@ async def _measure(args: argparse.Namespace, work: Path) -> dict[str, object]:
                 - _counter(before, "wristlinkd_setpoints")
             ),
             "setpoint_latency_samples": len(setpoint_ms),
-            "setpoint_latency_p50_ms": _ms(exact_quantile_ms(setpoint_ms, 0.5)),
+            "setpoint_latency_p50_ms": _ms(exact_quantile(setpoint_ms, 0.5)),
             "setpoint_latency_p99_ms": _ms(setpoint_p99),
-            "setpoint_latency_max_ms": _ms(exact_quantile_ms(setpoint_ms, 1.0)),
+            "setpoint_latency_max_ms": _ms(exact_quantile(setpoint_ms, 1.0)),
             "haptic_acks": len(ack_ms),
-            "haptic_latency_p50_ms": _ms(exact_quantile_ms(ack_ms, 0.5)),
+            "haptic_latency_p50_ms": _ms(exact_quantile(ack_ms, 0.5)),
             "haptic_latency_p99_ms": _ms(haptic_p99),
-            "haptic_daemon_p99_ms": _ms(exact_quantile_ms(daemon_ack_ms, 0.99)),
+            "haptic_daemon_p99_ms": _ms(exact_quantile(daemon_ack_ms, 0.99)),
             "latency_records_lost": records.lost,
             "baseline_loopback_frames": len(loopback.latencies_ms),
-            "baseline_loopback_p50_ms": _ms(
-                exact_quantile_ms(loopback.latencies_ms, 0.5)
-            ),
+            "baseline_loopback_p50_ms": _ms(exact_quantile(loopback.latencies_ms, 0.5)),
             "baseline_loopback_p99_ms": _ms(
-                exact_quantile_ms(loopback.latencies_ms, 0.99)
+                exact_quantile(loopback.latencies_ms, 0.99)
             ),
             "max_rate_period_ms": round(period_ms, 2),
             "setpoint_p99_over_goal": _ms(

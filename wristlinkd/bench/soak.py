@@ -21,13 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
+from wristlinkd.scenario.flights import to_teleoperation
 from wristlinkd.scenario.latency import (
     histogram_quantile_s,
     metrics_histogram,
     step_latencies,
 )
 from wristlinkd.scenario.pilot import PilotError, ScriptedPilot
-from wristlinkd.scenario.rig import Rig, RigSettings, percentile, to_teleoperation
+from wristlinkd.scenario.rig import Rig, RigSettings
 
 HELP = "a long flight at 100 Hz with gestures: RSS and latency drift (not in CI)"
 
@@ -121,8 +122,8 @@ async def _soak(args: argparse.Namespace, directory: Path) -> dict[str, object]:
                     {
                         "t_s": round(t, 1),
                         "rss_mb": round((d.rss_kb() or 0) / 1024, 2),
-                        "p50_ms": round(percentile(steps.latencies_s, 50) * 1000, 2),
-                        "p99_ms": round(percentile(steps.latencies_s, 99) * 1000, 2),
+                        "p50_ms": round(steps.quantile_s(0.5) * 1000, 2),
+                        "p99_ms": round(steps.quantile_s(0.99) * 1000, 2),
                         "daemon_p99_ms": round(
                             histogram_quantile_s(m0, m1, 0.99) * 1000, 2
                         ),

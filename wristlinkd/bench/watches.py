@@ -45,7 +45,7 @@ from wristlinkd.bench.latency import (
     proc_usage,
 )
 from wristlinkd.core.forearm import Person
-from wristlinkd.scenario.latency import LatencyRecords, exact_quantile_ms
+from wristlinkd.scenario.latency import LatencyRecords, exact_quantile
 from wristlinkd.scenario.motion import WatchMotion, personal_model
 from wristlinkd.scenario.pilot import ScriptedPilot
 from wristlinkd.scenario.processes import DaemonProcess, start_daemon, start_simulator
@@ -163,7 +163,7 @@ async def _one(
             "pilot_samples": len(records.samples),
             "dashboard_pushes": pushes[0],
             "cpu_us_per_sample": round(1e6 * active_s / samples, 1),
-            "setpoint_latency_p99_ms": round(exact_quantile_ms(latencies, 0.99), 2),
+            "setpoint_latency_p99_ms": round(exact_quantile(latencies, 0.99), 2),
             "rss_mb": round(rss_mb, 1),
             "load_average": round(load, 2),
         }

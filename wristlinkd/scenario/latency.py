@@ -34,21 +34,18 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from wristlinkd.core.signals import ImuSample
+from wristlinkd.scenario.flightlog import SentSetpoint, read_setpoints
+from wristlinkd.scenario.flights import to_teleoperation
 from wristlinkd.scenario.pilot import ScriptedPilot
 from wristlinkd.scenario.processes import terminate
-from wristlinkd.scenario.rig import (
-    Rig,
-    SentSetpoint,
-    read_setpoints,
-    to_teleoperation,
-)
+from wristlinkd.scenario.rig import Rig
 
 __all__ = [
     "LatencyRecords",
     "LatencyRun",
     "LoopbackMavlink",
     "WakeupBaseline",
-    "exact_quantile_ms",
+    "exact_quantile",
     "histogram_quantile_s",
     "match_acks",
     "metrics_histogram",
@@ -76,6 +73,10 @@ class LatencyRun:
     steps: int = 0
     unmatched: int = 0
     states: list[str] = field(default_factory=list)
+
+    def quantile_s(self, q: float) -> float:
+        """Return the ``q`` quantile (0..1) of the step latencies; NaN if none."""
+        return exact_quantile(self.latencies_s, q)
 
 
 async def step_latencies(
@@ -213,15 +214,15 @@ def histogram_quantile_s(
 # -- exact latencies -------------------------------------------------------------
 
 
-def exact_quantile_ms(values_ms: Sequence[float], q: float) -> float:
-    """Return the ``q`` quantile (0..1) of the observations themselves; NaN if none.
+def exact_quantile(values: Sequence[float], q: float) -> float:
+    """Return the ``q`` quantile (0..1) of the observations, in their unit; NaN if none.
 
     An order statistic (linear between the two nearest, as
     ``numpy.percentile``), not an interpolation inside histogram buckets.
     """
-    if not values_ms:
+    if not values:
         return math.nan
-    return float(np.quantile(np.asarray(values_ms, dtype=np.float64), q))
+    return float(np.quantile(np.asarray(values, dtype=np.float64), q))
 
 
 @dataclass

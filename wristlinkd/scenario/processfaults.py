@@ -22,8 +22,10 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+from wristlinkd.scenario.flightlog import read_setpoints
+from wristlinkd.scenario.flights import to_teleoperation
 from wristlinkd.scenario.pilot import PilotError, ScriptedPilot
-from wristlinkd.scenario.rig import Rig, read_setpoints, to_teleoperation
+from wristlinkd.scenario.rig import Rig
 
 __all__ = ["FlipStopResult", "KillResult", "VehicleSample", "kill_in_flight"]
 

@@ -25,13 +25,10 @@ from dataclasses import dataclass
 from typing import Literal
 
 from wristlinkd.core.protocol import Haptic, StateReport
+from wristlinkd.scenario.flightlog import read_setpoints
+from wristlinkd.scenario.flights import to_hovering, to_teleoperation
 from wristlinkd.scenario.pilot import PilotError, ScriptedPilot
-from wristlinkd.scenario.rig import (
-    Rig,
-    read_setpoints,
-    to_hovering,
-    to_teleoperation,
-)
+from wristlinkd.scenario.rig import Rig
 
 __all__ = ["Fault", "VehicleFaultResult", "vehicle_fault"]
 

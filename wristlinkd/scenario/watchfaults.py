@@ -27,9 +27,11 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from wristlinkd.core.signals import ImuSample
+from wristlinkd.scenario.flightlog import SentSetpoint, read_setpoints
+from wristlinkd.scenario.flights import to_teleoperation
 from wristlinkd.scenario.netfaults import LinkFaults, UdpFaultProxy, WsFaultProxy
 from wristlinkd.scenario.pilot import ScriptedPilot
-from wristlinkd.scenario.rig import Rig, SentSetpoint, read_setpoints, to_teleoperation
+from wristlinkd.scenario.rig import Rig
 
 __all__ = ["WatchFaultPlan", "WatchFaultResult", "watch_fault"]
 
