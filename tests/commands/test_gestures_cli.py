@@ -16,6 +16,18 @@ from wristlinkd.core.methods import SPOTTER_THRESHOLD
 from wristlinkd.core.recording import format_recording
 
 
+def generated(people: int, motion_s: float, reps: int) -> tuple[str, ...]:
+    """Return the options for ``people`` generated people (motion s, repetitions)."""
+    return (
+        "--generated",
+        str(people),
+        "--generated-motion-s",
+        f"{motion_s:g}",
+        "--generated-reps",
+        str(reps),
+    )
+
+
 def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
     code = main(list(argv))
     out, err = capsys.readouterr()
@@ -29,12 +41,7 @@ def paper_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     code = main(
         [
             "train",
-            "--generated",
-            "3",
-            "--generated-motion-s",
-            "8",
-            "--generated-reps",
-            "3",
+            *generated(3, 8, 3),
             "--method",
             "paper",
             "--out",
@@ -54,12 +61,7 @@ def test_train_writes_a_model_and_reports_kept_repetitions(
     code, text, _ = _run(
         capsys,
         "train",
-        "--generated",
-        "2",
-        "--generated-motion-s",
-        "8",
-        "--generated-reps",
-        "2",
+        *generated(2, 8, 2),
         "--method",
         "paper",
         "--out",
@@ -83,12 +85,7 @@ def test_evaluate_json_has_the_contract_figures(
         str(paper_model),
         "--method",
         "paper",
-        "--generated",
-        "2",
-        "--generated-motion-s",
-        "8",
-        "--generated-reps",
-        "2",
+        *generated(2, 8, 2),
         "--seed",
         "9",
         "--json",
@@ -152,12 +149,7 @@ def test_cross_validation_and_personalisation(
         "paper",
         "--cv-subjects",
         "3",
-        "--generated",
-        "3",
-        "--generated-motion-s",
-        "8",
-        "--generated-reps",
-        "2",
+        *generated(3, 8, 2),
         "--adapt-reps",
         "1",
         "--json",
@@ -177,12 +169,7 @@ def test_cross_validation_and_personalisation(
         "evaluate",
         "--method",
         "paper",
-        "--generated",
-        "2",
-        "--generated-motion-s",
-        "8",
-        "--generated-reps",
-        "2",
+        *generated(2, 8, 2),
         "--adapt-reps",
         "1",
     )
@@ -202,12 +189,7 @@ def test_dtw_baseline_side_by_side(
         "dtw-baseline",
         "--cv-subjects",
         "3",
-        "--generated",
-        "3",
-        "--generated-motion-s",
-        "8",
-        "--generated-reps",
-        "2",
+        *generated(3, 8, 2),
         "--json",
         "--plot",
         str(png),
@@ -225,12 +207,7 @@ def test_dtw_baseline_side_by_side(
         "dtw-baseline",
         "--cv-subjects",
         "3",
-        "--generated",
-        "3",
-        "--generated-motion-s",
-        "8",
-        "--generated-reps",
-        "1",
+        *generated(3, 8, 1),
     )
     assert code == 0
     assert "1-NN DTW on pre-cut 1.4 s epochs" in text
@@ -275,12 +252,7 @@ def test_train_adapt_personalises_a_base(
         (
             [
                 "train",
-                "--generated",
-                "1",
-                "--generated-motion-s",
-                "8",
-                "--generated-reps",
-                "1",
+                *generated(1, 8, 1),
                 "--method",
                 "magic",
                 "--out",
@@ -291,12 +263,7 @@ def test_train_adapt_personalises_a_base(
         (
             [
                 "evaluate",
-                "--generated",
-                "1",
-                "--generated-motion-s",
-                "8",
-                "--generated-reps",
-                "1",
+                *generated(1, 8, 1),
                 "--subjects",
                 "x",
             ],
@@ -308,24 +275,14 @@ def test_train_adapt_personalises_a_base(
                 "evaluate",
                 "--method",
                 "dtw-baseline",
-                "--generated",
-                "1",
-                "--generated-motion-s",
-                "8",
-                "--generated-reps",
-                "1",
+                *generated(1, 8, 1),
             ],
             ExitCode.USAGE,
         ),
         (
             [
                 "evaluate",
-                "--generated",
-                "1",
-                "--generated-motion-s",
-                "8",
-                "--generated-reps",
-                "1",
+                *generated(1, 8, 1),
                 "--option",
                 "n",
             ],
@@ -334,12 +291,7 @@ def test_train_adapt_personalises_a_base(
         (
             [
                 "evaluate",
-                "--generated",
-                "1",
-                "--generated-motion-s",
-                "8",
-                "--generated-reps",
-                "1",
+                *generated(1, 8, 1),
                 "--adapt-reps",
                 "0",
             ],
@@ -348,12 +300,7 @@ def test_train_adapt_personalises_a_base(
         (
             [
                 "evaluate",
-                "--generated",
-                "1",
-                "--generated-motion-s",
-                "8",
-                "--generated-reps",
-                "1",
+                *generated(1, 8, 1),
                 "--templates",
                 "/nonexistent.json",
             ],
@@ -380,12 +327,7 @@ def test_unwritable_output(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     code, _, err = _run(
         capsys,
         "train",
-        "--generated",
-        "1",
-        "--generated-motion-s",
-        "8",
-        "--generated-reps",
-        "1",
+        *generated(1, 8, 1),
         "--method",
         "paper",
         "--out",
@@ -397,7 +339,7 @@ def test_unwritable_output(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
 
 TINY_SPOTTER = ("--option", "epochs=1", "--option", "copies=0",
                 "--option", "negative_copies=0", "--option", "hidden=8")  # fmt: skip
-SMALL = ("--generated", "2", "--generated-motion-s", "8", "--generated-reps", "2")
+SMALL = generated(2, 8, 2)
 
 
 def _check_sweep(fig: dict[str, Any], thresholds: list[float], own: float) -> None:
@@ -513,7 +455,7 @@ def test_cross_validation_refuses_a_recording_without_a_person(
     path.write_text("# person:\n" + format_recording(rec))
     code, _, err = _run(
         capsys, "evaluate", "--method", "paper", "--cv-subjects", "2", str(path),
-        "--generated", "2", "--generated-reps", "1", "--generated-motion-s", "4",
+        *generated(2, 4, 1),
     )  # fmt: skip
     assert code == int(ExitCode.DATAERR) == 65
     assert "anon.csv has no person id" in err
@@ -523,8 +465,7 @@ def test_stats_summarises_generated_people(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
     """`stats --json` gives per-gesture and per-source figures; text without it."""
-    argv = ["stats", "--generated", "2", "--generated-reps", "1"]
-    argv += ["--generated-motion-s", "4"]
+    argv = ["stats", *generated(2, 4, 1)]
     code, out, _ = _run(capsys, *argv, "--json")
     assert code == 0
     doc = json.loads(out)

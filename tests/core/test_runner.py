@@ -185,15 +185,24 @@ def test_tick_scheduling() -> None:
     assert r.next_deadline() == pytest.approx(10.045)
 
 
-def test_altitude_haptics_while_flying_up() -> None:
-    """Fly up near hM: altitude cues at the haptic period, then a stop."""
+def flying_near_the_envelope(gesture: str, state: State, height_m: float) -> Pilot:
+    """Return a pilot whose ``gesture`` (Up, Down) made ``state``, at ``height_m``.
+
+    The envelope is 1..6 m, so the altitude cues start within 1.5 m of it.
+    """
     p = Pilot(
         RunnerSettings(envelope=EnvelopeSettings(min_height_m=1.0, max_height_m=6.0))
     )
     p.to_teleoperated()
-    p.sample(1.0, "up")
-    assert state_of(p.runner) is State.FLY_UP
-    p.runner.on_event(TelemetryUpdated(flying_at(5.5)), 1.0)
+    p.sample(1.0, gesture)
+    assert state_of(p.runner) is state
+    p.runner.on_event(TelemetryUpdated(flying_at(height_m)), 1.0)
+    return p
+
+
+def test_altitude_haptics_while_flying_up() -> None:
+    """Fly up near hM: altitude cues at the haptic period, then a stop."""
+    p = flying_near_the_envelope("up", State.FLY_UP, 5.5)
     cues = []
     for i in range(20):
         now = 1.2 + 0.05 * i
@@ -245,13 +254,7 @@ def test_shutdown_can_loiter() -> None:
 
 def test_descent_haptics_near_hm() -> None:
     """Fly down near hm gives the eq. 4 altitude cue."""
-    p = Pilot(
-        RunnerSettings(envelope=EnvelopeSettings(min_height_m=1.0, max_height_m=6.0))
-    )
-    p.to_teleoperated()
-    p.sample(1.0, "down")
-    assert state_of(p.runner) is State.FLY_DOWN
-    p.runner.on_event(TelemetryUpdated(flying_at(1.5)), 1.0)
+    p = flying_near_the_envelope("down", State.FLY_DOWN, 1.5)
     p.sample(1.2)
     cues = [e.cue for e in p.runner.tick(1.21) if isinstance(e, PushHaptic)]
     assert [c.kind for c in cues] == [CueKind.ALTITUDE]

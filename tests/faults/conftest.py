@@ -9,7 +9,13 @@ simulator's control socket, never by patching the daemon.
 
 from __future__ import annotations
 
+from collections.abc import AsyncIterator
+
+import pytest_asyncio
+
 from tests.conftest import TICK_S, WAIT_S
+from wristlinkd.scenario.pilot import ScriptedPilot
+from wristlinkd.scenario.rig import Rig
 
 #: Slack on a deadline measured across processes on a shared 2-core machine:
 #: it catches a broken deadline (a hold only at land_after_s, or never), not
@@ -17,3 +23,10 @@ from tests.conftest import TICK_S, WAIT_S
 DEADLINE_SLACK_S = 10 * TICK_S
 
 __all__ = ["DEADLINE_SLACK_S", "TICK_S", "WAIT_S"]
+
+
+@pytest_asyncio.fixture(scope="module", loop_scope="module")
+async def pilot(rig: Rig) -> AsyncIterator[ScriptedPilot]:
+    """The scripted pilot on the daemon's WebSocket (the module's ``rig``)."""
+    async with rig.pilot() as p:
+        yield p

@@ -60,13 +60,6 @@ async def rig(tmp_path_factory: pytest.TempPathFactory) -> AsyncIterator[Rig]:
         yield r
 
 
-@pytest_asyncio.fixture(scope="module", loop_scope="module")
-async def pilot(rig: Rig) -> AsyncIterator[ScriptedPilot]:
-    """The legitimate pilot, on the WebSocket."""
-    async with rig.pilot() as p:
-        yield p
-
-
 async def stream_while(
     pilot: ScriptedPilot,
     attackers: list[AttackerProcess],

@@ -49,13 +49,6 @@ async def rig(
         yield r
 
 
-@pytest_asyncio.fixture(scope="module", loop_scope="module")
-async def pilot(rig: Rig) -> AsyncIterator[ScriptedPilot]:
-    """The scripted pilot on the daemon's WebSocket."""
-    async with rig.pilot() as p:
-        yield p
-
-
 def assert_safe_stream(rig: Rig, since: float) -> None:
     """After ``since``: setpoints kept streaming, and every one of them is zero."""
     after = [s for s in read_setpoints(rig.tlog_directory) if s.wall_s > since + 0.1]

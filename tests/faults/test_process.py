@@ -12,7 +12,11 @@ from pathlib import Path
 
 import pytest
 
-from wristlinkd.scenario.processfaults import kill_in_flight, stop_mid_flip
+from wristlinkd.scenario.processfaults import (
+    FLIP_SECTIONS,
+    kill_in_flight,
+    stop_mid_flip,
+)
 from wristlinkd.scenario.rig import Rig, RigSettings
 
 pytestmark = pytest.mark.slow
@@ -52,16 +56,7 @@ async def test_sigkill_in_flight_then_restart(autopilot: str, tmp_path: Path) ->
 
 async def test_sigterm_mid_flip(tmp_path: Path) -> None:
     """SIGTERM in the middle of a flip: the flip ends, the vehicle lands, exit 0."""
-    settings = RigSettings(
-        sections={
-            "vehicle": {
-                "flips_enabled": True,
-                "flip_min_height_m": 6.0,
-                "takeoff_height_m": 8.0,
-            },
-            "envelope": {"max_height_m": 12.0},
-        }
-    )
+    settings = RigSettings(sections=FLIP_SECTIONS)
     async with Rig(tmp_path, settings) as rig, rig.pilot() as pilot:
         r = await stop_mid_flip(rig, pilot)
     assert r.mode_at_signal == "FLIP", r

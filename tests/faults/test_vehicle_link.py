@@ -40,13 +40,6 @@ async def rig(tmp_path_factory: pytest.TempPathFactory) -> AsyncIterator[Rig]:
         assert r.d.error_lines == [], r.d.tail()
 
 
-@pytest_asyncio.fixture(scope="module", loop_scope="module")
-async def pilot(rig: Rig) -> AsyncIterator[ScriptedPilot]:
-    """The scripted pilot, straight on the daemon's WebSocket."""
-    async with rig.pilot() as p:
-        yield p
-
-
 async def test_a_silent_autopilot(rig: Rig, pilot: ScriptedPilot) -> None:
     """3 s of silence: lost within heartbeat_timeout_s, alarm, hold, then back."""
     r = await vehicle_fault(rig, pilot, "silent", seconds=3.0)

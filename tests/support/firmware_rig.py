@@ -39,7 +39,7 @@ from tests.support.firmware import Sitl, run_sitl
 from wristlinkd.adapters.vehicle.autopilots import FlightMode
 from wristlinkd.adapters.vehicle.base import Autopilot
 from wristlinkd.core.forearm import Person
-from wristlinkd.scenario.daemons import DaemonProcess
+from wristlinkd.scenario.daemons import SupervisedDaemon
 from wristlinkd.scenario.motion import WatchMotion, personal_model
 from wristlinkd.scenario.pilot import ScriptedPilot
 from wristlinkd.scenario.rig import RIG_TOKEN, free_port, render_toml
@@ -284,7 +284,7 @@ class FirmwareRig:
         self._stack = contextlib.AsyncExitStack()
         self._fw: Sitl | None = None
         self._link: LinkCut | None = None
-        self._daemon: DaemonProcess | None = None
+        self._daemon: SupervisedDaemon | None = None
 
     @property
     def fw(self) -> Sitl:
@@ -299,7 +299,7 @@ class FirmwareRig:
         return self._link
 
     @property
-    def d(self) -> DaemonProcess:
+    def d(self) -> SupervisedDaemon:
         """Return the daemon process."""
         assert self._daemon is not None, "use the rig as an async context manager"
         return self._daemon
@@ -337,7 +337,7 @@ class FirmwareRig:
             self._stack.push_async_callback(self._link.close)
             config = self.directory / "wristlinkd.toml"
             config.write_text(self._config(model_path))
-            self._daemon = DaemonProcess(config, self.directory / "state")
+            self._daemon = SupervisedDaemon(config, self.directory / "state")
             self._stack.push_async_callback(self._stop_daemon)
             await self._daemon.start(timeout_s=60.0)
         except BaseException:

@@ -38,7 +38,6 @@ import os
 import signal
 import socket
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -47,6 +46,12 @@ from types import TracebackType
 from typing import Any
 
 from tests.conftest import TICK_S, WAIT_S
+from wristlinkd.scenario.processes import (
+    client_url_for,
+    default_endpoint,
+    simulator_argv,
+)
+from wristlinkd.scenario.rig import free_port
 
 __all__ = [
     "SimError",
@@ -57,12 +62,6 @@ __all__ = [
 ]
 
 _READY = "wristlinkd sim ready:"
-_CLIENT_SCHEME = {
-    "tcpin": "tcpout",
-    "tcpout": "tcpin",
-    "udpin": "udpout",
-    "udpout": "udpin",
-}
 _PYMAVLINK_SCHEME = {
     "tcpout": "tcp",
     "tcpin": "tcpin",
@@ -75,23 +74,9 @@ class SimError(RuntimeError):
     """The simulator did not start, did not answer, or refused a command."""
 
 
-def client_url_for(sim_url: str) -> str:
-    """Return the endpoint a client uses to talk to a simulator at ``sim_url``.
-
-    ``tcpin://H:P`` -> ``tcpout://H:P``, ``udpin`` -> ``udpout`` and back.
-    """
-    scheme, sep, rest = sim_url.partition("://")
-    if not sep or scheme not in _CLIENT_SCHEME:
-        raise ValueError(f"not a network MAVLink URL: {sim_url!r}")
-    return f"{_CLIENT_SCHEME[scheme]}://{rest}"
-
-
 def free_udp_port(host: str = "127.0.0.1") -> int:
     """Return a UDP port that was free a moment ago (bind it yourself soon)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((host, 0))
-        port: int = s.getsockname()[1]
-        return port
+    return free_port(socket.SOCK_DGRAM, host)
 
 
 @dataclass
@@ -286,26 +271,15 @@ def start_sim(
         SimError: the process exited or printed nothing usable in time.
     """
     if mavlink is None:
-        scheme = "tcpin" if autopilot == "ardupilot" else "udpin"
-        mavlink = f"{scheme}://127.0.0.1:0"
-    argv = [
-        sys.executable,
-        "-m",
-        "wristlinkd",
-        "sim",
-        "--autopilot",
+        mavlink = default_endpoint(autopilot)
+    argv = simulator_argv(
         autopilot,
-        "--mavlink",
-        mavlink,
-        "--speedup",
-        f"{speedup:g}",
-        "--ready-delay",
-        f"{ready_delay_s:g}",
-        "--seed",
-        str(seed),
-    ]
-    if boot_delay_s is not None:
-        argv += ["--boot-delay", f"{boot_delay_s:g}"]
+        mavlink=mavlink,
+        speedup=speedup,
+        ready_delay_s=ready_delay_s,
+        boot_delay_s=boot_delay_s,
+        extra_args=["--seed", str(seed)],
+    )
     if control:
         argv += ["--control", "127.0.0.1:0"]
     for name, value in (params or {}).items():

@@ -47,7 +47,11 @@ from wristlinkd.scenario.latency import (
 )
 from wristlinkd.scenario.netfaults import LinkFaults, UdpFaultProxy, WsFaultProxy
 from wristlinkd.scenario.pilot import PilotError, ScriptedPilot
-from wristlinkd.scenario.processfaults import kill_in_flight, stop_mid_flip
+from wristlinkd.scenario.processfaults import (
+    FLIP_SECTIONS,
+    kill_in_flight,
+    stop_mid_flip,
+)
 from wristlinkd.scenario.rig import RIG_TOKEN, Rig, RigSettings
 from wristlinkd.scenario.vehiclefaults import Fault, vehicle_fault
 from wristlinkd.scenario.watchfaults import WatchFaultPlan, watch_fault
@@ -470,17 +474,7 @@ async def _process(directory: Path, args: argparse.Namespace) -> dict[str, objec
             )
             crashes += int(bool(rig.d.error_lines))
     out["sigkill_in_flight"] = kills
-    flip_settings = RigSettings(
-        seed=args.seed,
-        sections={
-            "vehicle": {
-                "flips_enabled": True,
-                "flip_min_height_m": 6.0,
-                "takeoff_height_m": 8.0,
-            },
-            "envelope": {"max_height_m": 12.0},
-        },
-    )
+    flip_settings = RigSettings(seed=args.seed, sections=FLIP_SECTIONS)
     async with Rig(directory / "flip", flip_settings) as rig, rig.pilot() as pilot:
         f = await stop_mid_flip(rig, pilot)
         crashes += int(bool(rig.d.error_lines))

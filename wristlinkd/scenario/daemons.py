@@ -1,6 +1,6 @@
 """The daemon under test: ``wristlinkd run`` as a child, or in this event loop.
 
-:class:`DaemonProcess` runs ``wristlinkd run`` as a child process, the way
+:class:`SupervisedDaemon` runs ``wristlinkd run`` as a child process, the way
 systemd runs it: a ``NOTIFY_SOCKET`` in its state directory tells when it is
 READY and which ports it bound, ``STATE_DIRECTORY`` is its own, and, with
 ``restart=True``, it is restarted as ``Restart=on-failure`` /
@@ -39,10 +39,10 @@ from wristlinkd.daemon.root import Bound, DaemonOptions, run_daemon
 from wristlinkd.scenario.processes import terminate
 
 __all__ = [
-    "DaemonProcess",
     "InProcessDaemon",
     "RigError",
     "RunnerFactory",
+    "SupervisedDaemon",
 ]
 
 _READY = re.compile(r"ws=(\w+) udp=(\w+) http=(\w+) status=(\w+)")
@@ -103,7 +103,7 @@ class _Daemon:
 
 
 @dataclass
-class DaemonProcess(_Daemon):
+class SupervisedDaemon(_Daemon):
     """``wristlinkd run --config PATH`` as a child, supervised like systemd.
 
     Attributes:

@@ -35,6 +35,35 @@ __all__ = [
 StatusFn = Callable[[], Awaitable[dict[str, Any]]]
 
 
+#: One attempt towards a goal, given a fresh status: ``""``, or why it waited.
+Attempt = Callable[[dict[str, Any]], Awaitable[str]]
+
+
+async def _retry(
+    pilot: ScriptedPilot,
+    status: StatusFn,
+    reached: Callable[[dict[str, Any]], bool],
+    attempt: Attempt,
+    timeout_s: float,
+) -> str | None:
+    """Attempt until a fresh status has ``reached``; ``None``, or the last why not.
+
+    The status is read again before every attempt, since the vehicle may
+    change its mind meanwhile (a failsafe landing).
+    """
+    deadline = pilot.clock() + timeout_s
+    why = ""
+    while pilot.clock() < deadline:
+        s = await status()
+        if reached(s):
+            return None
+        try:
+            why = await attempt(s) or why
+        except PilotError as e:
+            why = str(e)
+    return why
+
+
 async def to_teleoperation(
     pilot: ScriptedPilot, status: StatusFn, *, timeout_s: float = 90.0
 ) -> None:
@@ -49,35 +78,34 @@ async def to_teleoperation(
     Raises:
         PilotError: not Teleoperated within ``timeout_s``.
     """
-    deadline = pilot.clock() + timeout_s
-    why = ""
-    while pilot.clock() < deadline:
-        s = await status()
+
+    async def attempt(s: dict[str, Any]) -> str:
         state, phase, vehicle = s["state"], s["phase"], s["vehicle"]
-        if state == "teleoperated":
-            return
-        try:
-            if state == "autonomous" and phase == "idle" and vehicle.get("ready"):
-                await pilot.command(
-                    "up", lambda p: p.state == "hovering", "Up -> take off", attempts=2
-                )
-                await pilot.until(
-                    lambda p: p.phase != "taking_off", 60.0, "the take-off to end"
-                )
-            elif state == "hovering" and phase == "idle" and vehicle.get("link_ok"):
-                await pilot.command(
-                    "circle_cw",
-                    lambda p: p.state == "teleoperated",
-                    "Circle -> teleoperation",
-                    attempts=2,
-                )
-            else:
-                why = f"{state} ({phase}), vehicle ready={vehicle.get('ready')}"
-                await pilot.still(0.2)
-        except PilotError as e:
-            why = str(e)
-    said = [m.message for m in pilot.states()[-4:]]
-    raise PilotError(f"not teleoperated after {timeout_s:g} s: {why}; told {said}")
+        if state == "autonomous" and phase == "idle" and vehicle.get("ready"):
+            await pilot.command(
+                "up", lambda p: p.state == "hovering", "Up -> take off", attempts=2
+            )
+            await pilot.until(
+                lambda p: p.phase != "taking_off", 60.0, "the take-off to end"
+            )
+        elif state == "hovering" and phase == "idle" and vehicle.get("link_ok"):
+            await pilot.command(
+                "circle_cw",
+                lambda p: p.state == "teleoperated",
+                "Circle -> teleoperation",
+                attempts=2,
+            )
+        else:
+            await pilot.still(0.2)
+            return f"{state} ({phase}), vehicle ready={vehicle.get('ready')}"
+        return ""
+
+    why = await _retry(
+        pilot, status, lambda s: s["state"] == "teleoperated", attempt, timeout_s
+    )
+    if why is not None:
+        said = [m.message for m in pilot.states()[-4:]]
+        raise PilotError(f"not teleoperated after {timeout_s:g} s: {why}; told {said}")
 
 
 async def to_hovering(
@@ -88,25 +116,28 @@ async def to_hovering(
     Raises:
         PilotError: not Hovering within ``timeout_s``.
     """
-    deadline = pilot.clock() + timeout_s
-    why = ""
-    while pilot.clock() < deadline:
-        s = await status()
-        if s["state"] == "hovering" and s["phase"] == "idle":
-            return
-        try:
-            if s["state"] == "teleoperated":
-                await pilot.command(
-                    "circle_ccw",
-                    lambda p: p.state == "hovering",
-                    "Circle -> hover",
-                    attempts=2,
-                )
-            else:
-                await to_teleoperation(pilot, status, timeout_s=timeout_s)
-        except PilotError as e:
-            why = str(e)
-    raise PilotError(f"not hovering after {timeout_s:g} s: {why}")
+
+    async def attempt(s: dict[str, Any]) -> str:
+        if s["state"] == "teleoperated":
+            await pilot.command(
+                "circle_ccw",
+                lambda p: p.state == "hovering",
+                "Circle -> hover",
+                attempts=2,
+            )
+        else:
+            await to_teleoperation(pilot, status, timeout_s=timeout_s)
+        return ""
+
+    why = await _retry(
+        pilot,
+        status,
+        lambda s: s["state"] == "hovering" and s["phase"] == "idle",
+        attempt,
+        timeout_s,
+    )
+    if why is not None:
+        raise PilotError(f"not hovering after {timeout_s:g} s: {why}")
 
 
 async def fly_with_a_bug(rig: Rig, pilot: ScriptedPilot, bugs: Bugs, bug: Bug) -> float:

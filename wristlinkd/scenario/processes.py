@@ -14,10 +14,77 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
-__all__ = ["DaemonProcess", "SimulatorProcess", "start_daemon", "start_simulator"]
+__all__ = [
+    "DaemonProcess",
+    "SimulatorProcess",
+    "client_url_for",
+    "default_endpoint",
+    "simulator_argv",
+    "start_daemon",
+    "start_simulator",
+]
 
 _READY = re.compile(r"wristlinkd sim ready: .*?mavlink=(\S+)")
 _CLIENT = {"tcpin": "tcpout", "udpin": "udpout", "udpout": "udpin", "tcpout": "tcpin"}
+
+
+def client_url_for(sim_url: str) -> str:
+    """Return the endpoint a client uses to talk to a simulator at ``sim_url``.
+
+    ``tcpin://H:P`` -> ``tcpout://H:P``, ``udpin`` -> ``udpout`` and back.
+
+    Raises:
+        ValueError: not a network MAVLink URL.
+    """
+    scheme, sep, rest = sim_url.partition("://")
+    if not sep or scheme not in _CLIENT:
+        raise ValueError(f"not a network MAVLink URL: {sim_url!r}")
+    return f"{_CLIENT[scheme]}://{rest}"
+
+
+def default_endpoint(autopilot: str) -> str:
+    """Return the simulator's endpoint on a free loopback port.
+
+    ``tcpin`` for ArduPilot (it boots when the client connects, as SITL
+    does), ``udpin`` for PX4 (it answers whoever sends first).
+    """
+    scheme = "tcpin" if autopilot == "ardupilot" else "udpin"
+    return f"{scheme}://127.0.0.1:0"
+
+
+def simulator_argv(
+    autopilot: str,
+    *,
+    mavlink: str | None = None,
+    speedup: float = 1.0,
+    ready_delay_s: float = 3.0,
+    boot_delay_s: float | None = 0.3,
+    extra_args: Sequence[str] = (),
+) -> list[str]:
+    """Return the ``wristlinkd sim`` command line.
+
+    Args:
+        mavlink: the simulator's endpoint (default: :func:`default_endpoint`).
+        boot_delay_s: simulated seconds before the first heartbeat (``None``:
+            the firmware's own).
+    """
+    argv = [
+        sys.executable,
+        "-m",
+        "wristlinkd",
+        "sim",
+        "--autopilot",
+        autopilot,
+        "--mavlink",
+        mavlink or default_endpoint(autopilot),
+        "--speedup",
+        f"{speedup:g}",
+        "--ready-delay",
+        f"{ready_delay_s:g}",
+    ]
+    if boot_delay_s is not None:
+        argv += ["--boot-delay", f"{boot_delay_s:g}"]
+    return [*argv, *extra_args]
 
 
 async def terminate(
@@ -81,26 +148,12 @@ async def start_simulator(
     Raises:
         RuntimeError: it exited or printed no ``ready:`` line in time.
     """
-    scheme = "tcpin" if autopilot == "ardupilot" else "udpin"
-    argv = [
-        sys.executable,
-        "-m",
-        "wristlinkd",
-        "sim",
-        "--autopilot",
+    argv = simulator_argv(
         autopilot,
-        "--mavlink",
-        f"{scheme}://127.0.0.1:0",
-        "--speedup",
-        f"{speedup:g}",
-        "--ready-delay",
-        f"{ready_delay_s:g}",
-        "--boot-delay",
-        "0.3",
-        "--status-interval",
-        "0",
-        *extra_args,
-    ]
+        speedup=speedup,
+        ready_delay_s=ready_delay_s,
+        extra_args=["--status-interval", "0", *extra_args],
+    )
     process = await asyncio.create_subprocess_exec(
         *argv,
         stdin=asyncio.subprocess.DEVNULL,
@@ -126,8 +179,7 @@ async def start_simulator(
         await process.wait()
         raise
     url = match.group(1)
-    scheme_out, _, rest = url.partition("://")
-    sim = SimulatorProcess(process, url, f"{_CLIENT[scheme_out]}://{rest}", seen)
+    sim = SimulatorProcess(process, url, client_url_for(url), seen)
     sim._reader = asyncio.create_task(sim._pump())
     return sim
 

@@ -19,6 +19,7 @@ import contextlib
 import math
 import signal
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -27,7 +28,25 @@ from wristlinkd.scenario.flights import to_teleoperation
 from wristlinkd.scenario.pilot import PilotError, ScriptedPilot
 from wristlinkd.scenario.rig import Rig
 
-__all__ = ["FlipStopResult", "KillResult", "VehicleSample", "kill_in_flight"]
+__all__ = [
+    "FLIP_SECTIONS",
+    "FlipStopResult",
+    "KillResult",
+    "VehicleSample",
+    "kill_in_flight",
+    "stop_mid_flip",
+]
+
+#: The configuration :func:`stop_mid_flip` needs (``RigSettings.sections``):
+#: flips on, and a take-off high enough above ``flip_min_height_m``.
+FLIP_SECTIONS: Mapping[str, Mapping[str, object]] = {
+    "vehicle": {
+        "flips_enabled": True,
+        "flip_min_height_m": 6.0,
+        "takeoff_height_m": 8.0,
+    },
+    "envelope": {"max_height_m": 12.0},
+}
 
 
 @dataclass(frozen=True, slots=True)
@@ -187,7 +206,7 @@ async def stop_mid_flip(
     """Flip left, SIGTERM ``after_s`` into it; follow the vehicle until it lands.
 
     The rig needs ``flips_enabled`` and a take-off height above
-    ``flip_min_height_m``.
+    ``flip_min_height_m`` (:data:`FLIP_SECTIONS`).
     """
     d = rig.process
     result = FlipStopResult()

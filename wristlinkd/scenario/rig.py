@@ -36,10 +36,10 @@ import numpy as np
 
 from wristlinkd.core.forearm import Person
 from wristlinkd.scenario.daemons import (
-    DaemonProcess,
     InProcessDaemon,
     RigError,
     RunnerFactory,
+    SupervisedDaemon,
 )
 from wristlinkd.scenario.motion import WatchMotion, personal_model
 from wristlinkd.scenario.pilot import ScriptedPilot
@@ -123,7 +123,7 @@ class Rig:
         self.person = Person()
         self.sim: SimulatorProcess | None = None
         self.sim_control_address: tuple[str, int] | None = None
-        self.daemon: DaemonProcess | InProcessDaemon | None = None
+        self.daemon: SupervisedDaemon | InProcessDaemon | None = None
         self.model_path = directory / "pilot.wlm"
 
     @property
@@ -186,7 +186,7 @@ class Rig:
                 config.read_text(), self.directory / "state", s.runner_factory
             )
         else:
-            self.daemon = DaemonProcess(
+            self.daemon = SupervisedDaemon(
                 config, self.directory / "state", restart=s.restart
             )
         try:
@@ -218,15 +218,15 @@ class Rig:
     # -- the parts -----------------------------------------------------------------
 
     @property
-    def d(self) -> DaemonProcess | InProcessDaemon:
+    def d(self) -> SupervisedDaemon | InProcessDaemon:
         """Return the daemon (after ``__aenter__``)."""
         assert self.daemon is not None, "use the rig as an async context manager"
         return self.daemon
 
     @property
-    def process(self) -> DaemonProcess:
+    def process(self) -> SupervisedDaemon:
         """Return the daemon's child process (not for an in-process rig)."""
-        assert isinstance(self.daemon, DaemonProcess), "the daemon is in-process"
+        assert isinstance(self.daemon, SupervisedDaemon), "the daemon is in-process"
         return self.daemon
 
     async def status(self) -> dict[str, Any]:
