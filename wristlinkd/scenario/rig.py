@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from wristlinkd.core.forearm import Person
+from wristlinkd.learning.forearm import Person
 from wristlinkd.scenario.daemons import (
     InProcessDaemon,
     RigError,

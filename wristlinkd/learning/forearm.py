@@ -4,6 +4,9 @@ Generated data is what the project may ship (the starter templates), what
 the demo's scripted watch replays, and what the tests use; nothing here
 comes from a recorded dataset. Pure numpy; all randomness comes from the
 ``numpy.random.Generator`` passed in, so a seed reproduces a session.
+One module of about 800 lines on purpose: the gestures and the everyday
+motion are one generative model (the same person, body sway, wrist path and
+sensor synthesis), and splitting it would export its private kinematics.
 
 The model
 ---------
@@ -99,7 +102,8 @@ NEGATIVE_KINDS: tuple[str, ...] = (
 )  # fmt: skip
 #: The kinds that are deliberate arm motion a person might make on purpose
 #: (shapes drawn in the air, forearm twists): like GRWD's twist / p / s / v,
-#: hard negatives for training (:data:`wristlinkd.core.methods.HARD_NEGATIVE_SUFFIX`).
+#: hard negatives for training
+#: (:data:`wristlinkd.learning.methods.HARD_NEGATIVE_SUFFIX`).
 DELIBERATE_KINDS: tuple[str, ...] = ("shape", "twist")
 
 _DEG = math.pi / 180.0
@@ -450,7 +454,7 @@ def generate_session(
     times = _sample_times(rng, duration, person.rate_hz)
     rows = _sensors(motion, times, person, rng)
     info = {
-        "device": "generated (wristlinkd.core.forearm)",
+        "device": "generated (wristlinkd.learning.forearm)",
         "rate_hz": f"{person.rate_hz:g}",
     }
     info.update(meta or {})
@@ -799,7 +803,7 @@ def generate_negative(
     times = _sample_times(rng, duration_s, person.rate_hz)
     rows = _sensors(motion, times, person, rng)
     info = {
-        "device": "generated (wristlinkd.core.forearm)",
+        "device": "generated (wristlinkd.learning.forearm)",
         "rate_hz": f"{person.rate_hz:g}",
         "motion": kind,
     }
