@@ -213,5 +213,5 @@ def test_the_default_spotter_threshold_is_the_measured_nested_choice() -> None:
 
     record = json.loads((FIGURES / "train-spotter.json").read_text())
     choice = record["output"]["threshold_choice"]
-    assert SPOTTER_THRESHOLD == choice["chosen"]
+    assert choice["chosen"] == SPOTTER_THRESHOLD
     assert [c["threshold"] for c in choice["curve"]] == list(SPOTTER_THRESHOLD_GRID)
