@@ -1,7 +1,9 @@
 """The built-in simulator: a quadrotor that speaks MAVLink like ArduCopter or PX4.
 
 :mod:`~wristlinkd.sim.physics` (the airframe), :mod:`~wristlinkd.sim.emulator`
-(what both firmwares share), :mod:`~wristlinkd.sim.arducopter` and
+(what both firmwares share, with :mod:`~wristlinkd.sim.telemetry`,
+:mod:`~wristlinkd.sim.params` and :mod:`~wristlinkd.sim.wire`),
+:mod:`~wristlinkd.sim.arducopter` (with its :mod:`~wristlinkd.sim.radio`) and
 :mod:`~wristlinkd.sim.px4` (each firmware), :mod:`~wristlinkd.sim.peer` (the
 process: sockets, clock, scripted faults). The factories below pick a
 flavour's airframe and firmware.

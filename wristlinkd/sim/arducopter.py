@@ -39,6 +39,24 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from wristlinkd.sim.emulator import (
+    AutopilotSettings,
+    EmulatedAutopilot,
+    Flavour,
+    rotate,
+)
+from wristlinkd.sim.physics import (
+    Demand,
+    LandingProfile,
+    LeanDemand,
+    Observation,
+    Quadrotor,
+    RollDemand,
+    TakeoffProfile,
+    VelocityDemand,
+    wrap_pi,
+)
+from wristlinkd.sim.radio import Radio
+from wristlinkd.sim.wire import (
     ACC_BITS,
     ACCEPTED,
     ACTIVE,
@@ -64,24 +82,8 @@ from wristlinkd.sim.emulator import (
     WARNING,
     YAW_BIT,
     YAW_RATE_BIT,
-    AutopilotSettings,
-    EmulatedAutopilot,
-    Flavour,
     Message,
-    rotate,
 )
-from wristlinkd.sim.physics import (
-    Demand,
-    LandingProfile,
-    LeanDemand,
-    Observation,
-    Quadrotor,
-    RollDemand,
-    TakeoffProfile,
-    VelocityDemand,
-    wrap_pi,
-)
-from wristlinkd.sim.radio import Radio
 
 __all__ = [
     "ARDUPILOT_FORCE_ARM",

@@ -22,7 +22,10 @@ code, the refusal's result and message are the firmware's); SET_MESSAGE_INTERVAL
 land detector, and the telemetry streams (HEARTBEAT, SYS_STATUS,
 GPS_RAW_INT, ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, VFR_HUD,
 BATTERY_STATUS, HOME_POSITION, EXTENDED_SYS_STATE; ArduCopter adds
-EKF_STATUS_REPORT and POSITION_TARGET_LOCAL_NED).
+EKF_STATUS_REPORT and POSITION_TARGET_LOCAL_NED). The messages are built by
+:mod:`wristlinkd.sim.telemetry`, the parameters kept by
+:mod:`wristlinkd.sim.params`, the MAVLink numbers named in
+:mod:`wristlinkd.sim.wire`.
 """
 
 from __future__ import annotations
@@ -44,109 +47,28 @@ from wristlinkd.sim.physics import (
     VelocityDemand,
     wrap_pi,
 )
+from wristlinkd.sim.wire import (
+    ACCEPTED,
+    CRITICAL,
+    FAILED,
+    FLAG_CUSTOM,
+    FORCE_ARM_DISARM,
+    IN_AIR,
+    LANDING,
+    ON_GROUND,
+    TAKING_OFF,
+    UNSUPPORTED,
+    Message,
+)
 
 __all__ = [
-    "ACCEPTED",
-    "ACC_BITS",
-    "ACTIVE",
-    "CRITICAL",
-    "FAILED",
-    "FLAG_ARMED",
-    "FLAG_AUTO",
-    "FLAG_CUSTOM",
-    "FLAG_GUIDED",
-    "FLAG_MANUAL",
-    "FLAG_STABILIZE",
-    "FORCE_ARM_DISARM",
-    "FORCE_BIT",
-    "FRAME_BODY_NED",
-    "FRAME_BODY_OFFSET_NED",
-    "FRAME_LOCAL_NED",
-    "FRAME_LOCAL_OFFSET_NED",
-    "INFO",
-    "IN_AIR",
-    "LANDING",
-    "ON_GROUND",
-    "PARAM_INT8",
-    "PARAM_INT16",
-    "PARAM_INT32",
-    "PARAM_REAL32",
     "POSITION_GAIN_PER_S",
-    "POS_BITS",
-    "STANDBY",
-    "STATE_CRITICAL",
-    "TAKING_OFF",
-    "TEMPORARILY_REJECTED",
-    "UNSUPPORTED",
-    "VEL_BITS",
-    "WARNING",
-    "YAW_BIT",
-    "YAW_RATE_BIT",
     "AutopilotSettings",
     "Command",
     "EmulatedAutopilot",
     "Flavour",
-    "Message",
     "rotate",
 ]
-
-#: A pymavlink message object (the library is untyped).
-Message = Any
-
-# MAV_RESULT
-ACCEPTED: int = mavlink.MAV_RESULT_ACCEPTED
-TEMPORARILY_REJECTED: int = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-DENIED: int = mavlink.MAV_RESULT_DENIED
-UNSUPPORTED: int = mavlink.MAV_RESULT_UNSUPPORTED
-FAILED: int = mavlink.MAV_RESULT_FAILED
-
-# MAV_SEVERITY
-CRITICAL: int = mavlink.MAV_SEVERITY_CRITICAL
-WARNING: int = mavlink.MAV_SEVERITY_WARNING
-INFO: int = mavlink.MAV_SEVERITY_INFO
-
-# MAV_MODE_FLAG
-FLAG_CUSTOM: int = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-FLAG_STABILIZE: int = mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
-FLAG_GUIDED: int = mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-FLAG_AUTO: int = mavlink.MAV_MODE_FLAG_AUTO_ENABLED
-FLAG_MANUAL: int = mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-FLAG_ARMED: int = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-
-# MAV_STATE
-STANDBY: int = mavlink.MAV_STATE_STANDBY
-ACTIVE: int = mavlink.MAV_STATE_ACTIVE
-STATE_CRITICAL: int = mavlink.MAV_STATE_CRITICAL
-
-# MAV_LANDED_STATE
-ON_GROUND: int = mavlink.MAV_LANDED_STATE_ON_GROUND
-IN_AIR: int = mavlink.MAV_LANDED_STATE_IN_AIR
-TAKING_OFF: int = mavlink.MAV_LANDED_STATE_TAKEOFF
-LANDING: int = mavlink.MAV_LANDED_STATE_LANDING
-
-# type_mask bits (POSITION_TARGET_TYPEMASK)
-POS_BITS = 0b111
-VEL_BITS = 0b111 << 3
-ACC_BITS = 0b111 << 6
-FORCE_BIT = 1 << 9
-YAW_BIT = 1 << 10
-YAW_RATE_BIT = 1 << 11
-
-FRAME_LOCAL_NED: int = mavlink.MAV_FRAME_LOCAL_NED
-FRAME_LOCAL_OFFSET_NED: int = mavlink.MAV_FRAME_LOCAL_OFFSET_NED
-FRAME_BODY_NED: int = mavlink.MAV_FRAME_BODY_NED
-FRAME_BODY_OFFSET_NED: int = mavlink.MAV_FRAME_BODY_OFFSET_NED
-
-# MAV_PARAM_TYPE
-PARAM_REAL32: int = mavlink.MAV_PARAM_TYPE_REAL32
-PARAM_INT8: int = mavlink.MAV_PARAM_TYPE_INT8
-PARAM_INT16: int = mavlink.MAV_PARAM_TYPE_INT16
-PARAM_INT32: int = mavlink.MAV_PARAM_TYPE_INT32
-
-#: MAV_CMD_COMPONENT_ARM_DISARM param2 that forces arming (past the pre-arm
-#: checks) or disarming (in flight), as MAVLink defines it. ArduPilot has a
-#: code of its own for forced arming (see :mod:`wristlinkd.sim.arducopter`).
-FORCE_ARM_DISARM = 21196
 
 POSITION_GAIN_PER_S = 0.8
 _YAW_GAIN_PER_S = 2.0

@@ -12,13 +12,12 @@ import math
 import struct
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-__all__ = ["Param", "Parameters"]
+from wristlinkd.sim.wire import PARAM_INT32, Message
 
-_INT32: int = mavlink.MAV_PARAM_TYPE_INT32
+__all__ = ["Param", "Parameters"]
 
 
 @dataclass(slots=True)
@@ -61,7 +60,7 @@ class Parameters:
         """Add ``name`` as a second name of ``of`` (one value)."""
         self._params[name] = self._params[of]
 
-    def value_message(self, name: str) -> Any:
+    def value_message(self, name: str) -> Message:
         """Return the PARAM_VALUE of ``name``."""
         names = list(self._params)
         p = self._params[name]
@@ -69,7 +68,7 @@ class Parameters:
             name.encode(), self._encode(p), p.type, len(names), names.index(name)
         )
 
-    def read(self, param_id: str | bytes, param_index: int) -> Any | None:
+    def read(self, param_id: str | bytes, param_index: int) -> Message | None:
         """PARAM_REQUEST_READ: the PARAM_VALUE by index (>= 0) or by name."""
         names = list(self._params)
         if param_index >= 0:
@@ -79,7 +78,7 @@ class Parameters:
         name = _param_name(param_id)
         return self.value_message(name) if name in self._params else None
 
-    def write(self, param_id: str | bytes, wire: float) -> Any | None:
+    def write(self, param_id: str | bytes, wire: float) -> Message | None:
         """PARAM_SET: keep a finite value, return PARAM_VALUE (None: no such name)."""
         name = _param_name(param_id)
         p = self._params.get(name)
@@ -91,13 +90,13 @@ class Parameters:
         return self.value_message(name)
 
     def _encode(self, p: Param) -> float:
-        if self._bytewise_ints and p.type == _INT32:
+        if self._bytewise_ints and p.type == PARAM_INT32:
             result: float = struct.unpack("<f", struct.pack("<i", int(p.value)))[0]
             return result
         return p.value
 
     def _decode(self, p: Param, wire: float) -> float:
-        if self._bytewise_ints and p.type == _INT32:
+        if self._bytewise_ints and p.type == PARAM_INT32:
             result: int = struct.unpack("<i", struct.pack("<f", wire))[0]
             return float(result)
         return wire

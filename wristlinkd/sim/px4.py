@@ -31,6 +31,21 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from wristlinkd.sim.emulator import (
+    POSITION_GAIN_PER_S,
+    AutopilotSettings,
+    EmulatedAutopilot,
+    Flavour,
+    rotate,
+)
+from wristlinkd.sim.physics import (
+    Demand,
+    LandingProfile,
+    Quadrotor,
+    TakeoffProfile,
+    VelocityDemand,
+    wrap_pi,
+)
+from wristlinkd.sim.wire import (
     ACC_BITS,
     ACCEPTED,
     ACTIVE,
@@ -48,26 +63,13 @@ from wristlinkd.sim.emulator import (
     INFO,
     PARAM_INT32,
     PARAM_REAL32,
-    POSITION_GAIN_PER_S,
     STANDBY,
     STATE_CRITICAL,
     TEMPORARILY_REJECTED,
     UNSUPPORTED,
     YAW_BIT,
     YAW_RATE_BIT,
-    AutopilotSettings,
-    EmulatedAutopilot,
-    Flavour,
     Message,
-    rotate,
-)
-from wristlinkd.sim.physics import (
-    Demand,
-    LandingProfile,
-    Quadrotor,
-    TakeoffProfile,
-    VelocityDemand,
-    wrap_pi,
 )
 
 __all__ = ["EmulatedPx4", "Px4Mode"]

@@ -14,10 +14,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
 
 from wristlinkd.core.clock import Clock
-from wristlinkd.sim.telemetry import UINT16_MAX
+from wristlinkd.sim.wire import UINT16_MAX, Message
 
 __all__ = ["Radio"]
 
@@ -39,7 +38,7 @@ class Radio:
         self._hover_throttle = hover_throttle
         self._override: dict[int, tuple[int, float]] = {}
 
-    def override(self, msg: Any, now: float) -> None:
+    def override(self, msg: Message, now: float) -> None:
         """Take the channels of an (accepted) RC_CHANNELS_OVERRIDE."""
         for ch in range(1, 19):
             value = getattr(msg, f"chan{ch}_raw", UINT16_MAX)

@@ -13,17 +13,15 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from wristlinkd.sim.physics import Observation
+from wristlinkd.sim.wire import UINT16_MAX, Message
 
 __all__ = [
     "PREARM",
-    "UINT16_MAX",
     "Home",
-    "Message",
     "Streams",
     "attitude",
     "autopilot_version",
@@ -39,13 +37,10 @@ __all__ = [
     "vfr_hud",
 ]
 
-#: A pymavlink message object (the library is untyped).
-Message = Any
 #: Latitude and longitude in degrees, altitude AMSL in metres.
 Home = tuple[float, float, float]
 
 _EARTH_RADIUS_M = 6_378_137.0
-UINT16_MAX = 65535
 
 # SYS_STATUS sensor bits we report.
 _SENSORS = (
