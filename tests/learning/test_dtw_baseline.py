@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from dtw import dtw
@@ -75,3 +77,12 @@ def test_no_epochs_is_zero_accuracy() -> None:
     """An empty confusion matrix reports 0, not a division by zero."""
     empty = DtwResult(CLASSES, np.zeros((len(CLASSES),) * 2, dtype=np.int64), 50, 50.0)
     assert empty.accuracy == 0.0
+
+
+def test_a_label_outside_the_five_gestures_is_not_counted() -> None:
+    """Epochs of another label are classified but never enter the matrix."""
+    recs = list(gesture_data.gestures())
+    odd = recs[0]
+    recs[0] = replace(odd, events=tuple(replace(e, label="wave") for e in odd.events))
+    result = cross_validate_dtw(recs, 3, n=50)
+    assert int(result.confusion.sum()) < len(recs)
