@@ -11,8 +11,8 @@ from websockets.asyncio.client import connect
 
 from tests.adapters.watchlink import TOKEN, WatchInbox, registry
 from tests.conftest import WAIT_S
+from wristlinkd.adapters.pages import PAGE_POLICY
 from wristlinkd.adapters.watch_ws import WatchWebSocketServer
-from wristlinkd.core.pages import PAGE_POLICY
 from wristlinkd.core.protocol import StateReport, encode_json
 
 PAGE = b"<!doctype html><title>watch</title>"

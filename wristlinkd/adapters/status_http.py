@@ -38,7 +38,7 @@ from websockets.datastructures import Headers
 from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Request, Response
 
-from wristlinkd.core.pages import page_headers
+from wristlinkd.adapters.pages import page_headers
 
 __all__ = ["StatusServer", "guess_type"]
 

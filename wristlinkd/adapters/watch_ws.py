@@ -69,10 +69,10 @@ from websockets.frames import Frame, Opcode
 from websockets.http11 import Request, Response
 from websockets.protocol import Event, State
 
+from wristlinkd.adapters.pages import page_headers
 from wristlinkd.core.clock import Clock
 from wristlinkd.core.errors import PacketError, PacketErrorCode
 from wristlinkd.core.inbox import PeerJoined, PeerLeft, SamplesReceived, WatchSink
-from wristlinkd.core.pages import page_headers
 from wristlinkd.core.peers import PeerRegistry, WatchTransport
 from wristlinkd.core.protocol import (
     DEFAULT_LIMITS,

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from wristlinkd.core.pages import PAGE_POLICY, page_headers
+from wristlinkd.adapters.pages import PAGE_POLICY, page_headers
 
 
 def test_page_headers_forbid_caching_sniffing_and_other_origins() -> None:
