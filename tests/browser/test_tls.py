@@ -13,7 +13,7 @@ from tests.adapters.watchlink import TOKEN, WatchInbox, next_samples, registry
 from tests.browser.cdp import launch
 from tests.browser.sensors import emulate_sensors, set_reading
 from wristlinkd.adapters.watch_ws import WatchWebSocketServer
-from wristlinkd.daemon.root import _watch_pages, _web_files
+from wristlinkd.daemon.web import watch_pages, web_files
 
 
 async def test_the_page_and_its_websocket_share_one_tls_origin(
@@ -29,7 +29,7 @@ async def test_the_page_and_its_websocket_share_one_tls_origin(
         sink=inbox,
         clock=asyncio.get_running_loop().time,
         ssl_context=context,
-        pages=_watch_pages(_web_files()),
+        pages=watch_pages(web_files()),
     )
     await server.start()
     try:

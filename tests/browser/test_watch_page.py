@@ -24,7 +24,7 @@ from tests.conftest import WAIT_S
 from tests.support.daemon import TOKEN, DaemonProcess
 from wristlinkd.core.rotation import matrices_from_euler, quaternions_from_matrices
 from wristlinkd.core.signals import euler_from_quaternion
-from wristlinkd.daemon.root import machine_description
+from wristlinkd.daemon.web import machine_description
 
 # Distinct values on every axis, so a swapped or mis-signed axis shows. Chromium
 # reports acceleration to 0.1 m/s2 and rotation rates to 0.1 deg/s.

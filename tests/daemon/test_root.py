@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import math
 
-from wristlinkd.daemon.root import _finite
+from wristlinkd.daemon.status import finite_json
 
 
 def test_status_json_has_no_nan() -> None:
@@ -16,7 +16,7 @@ def test_status_json_has_no_nan() -> None:
         "n": 3,
         "nested": ({"x": -math.inf},),
     }
-    clean = _finite(raw)
+    clean = finite_json(raw)
     assert clean == {
         "scores": {"up": None, "down": 0.5},
         "pose": [None, 1.0],

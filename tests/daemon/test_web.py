@@ -13,14 +13,14 @@ from wristlinkd.core.peers import PeerPolicy, PeerRegistry, WatchTransport
 from wristlinkd.core.protocol import Role
 from wristlinkd.core.signals import Euler, ImuSample, SignalFrame
 from wristlinkd.core.streams import StreamMonitor
-from wristlinkd.daemon.root import (
-    _pages,
-    _watch_pages,
-    _watch_status,
-    _web_files,
-    machine_description,
-)
+from wristlinkd.daemon.status import watch_status
 from wristlinkd.daemon.trace import SignalTrace
+from wristlinkd.daemon.web import (
+    machine_description,
+    status_pages,
+    watch_pages,
+    web_files,
+)
 
 
 def frame(t_ms: float, k: float) -> tuple[ImuSample, SignalFrame]:
@@ -74,8 +74,8 @@ def test_the_diagram_data_is_the_transition_table() -> None:
 
 def test_pages_split_between_the_two_listeners() -> None:
     """The dashboard and its files on the status listener, /watch on the watch one."""
-    files = _web_files()
-    status, watch = _pages(files), _watch_pages(files)
+    files = web_files()
+    status, watch = status_pages(files), watch_pages(files)
     assert {"/index.html", "/dashboard.js", "/vendor/qrcode.mjs"} <= set(status)
     assert "/machine.json" in status
     assert json.loads(status["/machine.json"][0]) == machine_description()
@@ -90,7 +90,7 @@ def test_pages_split_between_the_two_listeners() -> None:
         assert '<script src="http' not in text
 
 
-def test_the_watch_status_is_json_even_after_rejections() -> None:
+def test_thewatch_status_is_json_even_after_rejections() -> None:
     """Rejection counts keyed by (transport, code) become "transport/code" keys."""
     reg = PeerRegistry(PeerPolicy(token="a-pairing-token"))
     reg.admit(
@@ -106,7 +106,7 @@ def test_the_watch_status_is_json_even_after_rejections() -> None:
     streams = StreamMonitor()
     streams.control(PeerJoined("ws:1", "w1", "websocket", Role.PILOT, 0.0))
     streams.control(AppNotice("app:x", "", "not_allowed", "add x", 0.5))
-    plain = _watch_status(reg.status(), streams)
+    plain = watch_status(reg.status(), streams)
     json.dumps(plain, allow_nan=False)
     assert plain["rejected"] == {"websocket/schema": 5}
     assert plain["peers"][0]["role"] == "pilot"
@@ -123,4 +123,4 @@ def test_the_watch_status_is_json_even_after_rejections() -> None:
             token="a-pairing-token",
         )
         reg.leave(f"ws:{i + 2}", 1.0, "closed")
-    assert len(_watch_status(reg.status(), streams)["events"]) == 20
+    assert len(watch_status(reg.status(), streams)["events"]) == 20

@@ -78,7 +78,7 @@ RULES: tuple[Rule, ...] = (
     ("wristlinkd/daemon/root.py", ("_Downlink",), "downlink to watches"),
     (
         "wristlinkd/daemon/root.py",
-        ("_Daemon.snapshot", "_Daemon._snapshot", "_finite", "_watch_status"),
+        ("_Daemon.snapshot", "_Daemon._snapshot", "finite_json", "watch_status"),
         "status and dashboard",
     ),
     (

@@ -18,15 +18,11 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import logging
-import math
-import re
 import signal
 import ssl
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
-from importlib import resources
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -37,17 +33,12 @@ from wristlinkd.adapters.apps.sensorlogger import (
 )
 from wristlinkd.adapters.apps.sensorserver import SensorServerClient
 from wristlinkd.adapters.model_files import load_recogniser, read_model
-from wristlinkd.adapters.status_http import StatusServer, guess_type
+from wristlinkd.adapters.status_http import StatusServer
 from wristlinkd.adapters.systemd import (
     Notifier,
     Watchdog,
     notifier_from_environment,
     watchdog_loop,
-)
-from wristlinkd.adapters.tls import (
-    CertificateFiles,
-    certificate_names,
-    ensure_self_signed,
 )
 from wristlinkd.adapters.vehicle.backends import create_link
 from wristlinkd.adapters.vehicle.base import (
@@ -87,8 +78,7 @@ from wristlinkd.core.inbox import (
     WatchControl,
     WatchServer,
 )
-from wristlinkd.core.machine import STATES, mermaid_diagram
-from wristlinkd.core.peers import PeerRegistry, WatchLinkStatus
+from wristlinkd.core.peers import PeerRegistry
 from wristlinkd.core.protocol import StateReport, haptic_message, state_message
 from wristlinkd.core.recogniser import Recogniser
 from wristlinkd.core.runner import Runner, RunnerSettings
@@ -99,7 +89,15 @@ from wristlinkd.daemon.latency import LatencyTrace
 from wristlinkd.daemon.loop import ControlLoop
 from wristlinkd.daemon.metrics import Metrics
 from wristlinkd.daemon.recorder import SessionRecorder
+from wristlinkd.daemon.status import answer_json, finite_json, watch_status
 from wristlinkd.daemon.trace import SignalTrace
+from wristlinkd.daemon.web import (
+    CERTIFICATE_PATH,
+    status_pages,
+    tls_context,
+    watch_pages,
+    web_files,
+)
 
 __all__ = ["Bound", "DaemonOptions", "run_daemon"]
 
@@ -260,124 +258,6 @@ def _load_recogniser(config: Config) -> Recogniser:
     return load_recogniser(r.method, read_model(r.model) if r.model else None)
 
 
-#: Where a phone downloads the self-signed certificate to trust it (DER).
-CERTIFICATE_PATH = "/wristlinkd.crt"
-
-
-def _ssl_context(
-    config: Config, environ: Mapping[str, str]
-) -> tuple[ssl.SSLContext | None, CertificateFiles | None]:
-    """Return the listeners' TLS context, and the self-signed certificate if made.
-
-    The self-signed one lives in the state directory, beside the flight logs
-    (``$STATE_DIRECTORY/tls`` under systemd).
-    """
-    w = config.watch
-    made = None
-    if w.tls_self_signed:
-        host = w.websocket_address.host if w.websocket_address else "0.0.0.0"
-        directory = default_tlog_directory(environ).with_name("tls")
-        made = ensure_self_signed(directory, certificate_names(host))
-        cert_file, key_file = str(made.cert_file), str(made.key_file)
-    elif w.tls_cert_file:
-        cert_file, key_file = w.tls_cert_file, w.tls_key_file
-    else:
-        return None, None
-    context = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
-    context.load_cert_chain(cert_file, key_file)
-    return context, made
-
-
-Pages = dict[str, tuple[bytes, str]]
-
-#: The browser watch page's files (served by the watch WebSocket listener);
-#: the shared stylesheet is served on both listeners.
-_WATCH_PREFIX = "watch."
-_SHARED = ("theme.css",)
-_EDGE = re.compile(r"^\s*(\w+) --> (\w+): (.+)$")
-_INITIAL = re.compile(r"^\s*\[\*\] --> (\w+)$", re.MULTILINE)
-
-
-def _web_files() -> dict[str, bytes]:
-    """Return every file of the ``wristlinkd.web`` package by relative path."""
-    files: dict[str, bytes] = {}
-
-    def walk(folder: Any, prefix: str) -> None:
-        for entry in folder.iterdir():
-            if entry.name.startswith(("_", ".")):
-                continue
-            if entry.is_dir():
-                walk(entry, f"{prefix}{entry.name}/")
-            elif entry.is_file():
-                files[prefix + entry.name] = entry.read_bytes()
-
-    with contextlib.suppress(ModuleNotFoundError, FileNotFoundError):
-        walk(resources.files("wristlinkd.web"), "")
-    return files
-
-
-def machine_description() -> dict[str, Any]:
-    """Return the state diagram as data: states, edges and the Mermaid text.
-
-    The edges are read from :func:`~wristlinkd.core.machine.mermaid_diagram`,
-    the one generator of README's diagram, so the dashboard draws exactly
-    what the transition table says.
-    """
-    text = mermaid_diagram()
-    edges = [
-        {"from": m[1], "to": m[2], "label": m[3]}
-        for line in text.splitlines()
-        if (m := _EDGE.match(line))
-    ]
-    initial = _INITIAL.search(text)
-    return {
-        "initial": initial.group(1) if initial else None,
-        "states": [
-            {
-                "name": state.value,
-                "motion": spec.motion.value,
-                "airborne": spec.airborne,
-                "what": spec.what,
-            }
-            for state, spec in STATES.items()
-        ],
-        "edges": edges,
-        "mermaid": text,
-    }
-
-
-def _pages(files: Mapping[str, bytes]) -> Pages:
-    """Return the dashboard's files by URL path (status listener)."""
-    pages = {
-        "/" + name: (body, guess_type(name))
-        for name, body in files.items()
-        if not name.startswith(_WATCH_PREFIX)
-    }
-    pages["/machine.json"] = (
-        json.dumps(machine_description()).encode(),
-        "application/json",
-    )
-    return pages
-
-
-def _watch_pages(
-    files: Mapping[str, bytes], certificate: CertificateFiles | None = None
-) -> Pages:
-    """Return the browser watch page by URL path (watch WebSocket listener).
-
-    With a self-signed certificate, the certificate itself too, for a
-    phone to install and trust (:data:`CERTIFICATE_PATH`).
-    """
-    pages = {
-        ("/watch" if name == "watch.html" else "/" + name): (body, guess_type(name))
-        for name, body in files.items()
-        if name.startswith(_WATCH_PREFIX) or name in _SHARED
-    }
-    if certificate is not None:
-        pages[CERTIFICATE_PATH] = (certificate.der, "application/x-x509-ca-cert")
-    return pages
-
-
 def _recording_directory(config: Config, environ: Mapping[str, str]) -> Path:
     """Return where session recordings go: next to the flight logs by default."""
     if config.recording.directory:
@@ -470,8 +350,8 @@ class _Daemon:
             )
         )
         sink = _Sink(self.inbox, self.metrics, self.streams)
-        context, self.certificate = _ssl_context(c, self.opts.environ)
-        files = _web_files()
+        context, self.certificate = tls_context(c, self.opts.environ)
+        files = web_files()
         self.trace = SignalTrace()
         common: dict[str, Any] = {
             "registry": self.registry,
@@ -488,7 +368,7 @@ class _Daemon:
                 a.port,
                 ssl_context=context,
                 limits=limits,
-                pages=_watch_pages(files, self.certificate),
+                pages=watch_pages(files, self.certificate),
                 greeting=self._greeting,
                 **common,
             )
@@ -551,7 +431,7 @@ class _Daemon:
                 healthy=lambda: self.watchdog.healthy(self.clock()),
                 token=c.watch.token,
                 on_hold=lambda why: self.inbox.put_event(HoldRequested(why)),
-                pages=_pages(files),
+                pages=status_pages(files),
                 latency=self.latency.since,
             )
 
@@ -580,7 +460,7 @@ class _Daemon:
 
     def snapshot(self) -> dict[str, Any]:
         """Return the status JSON (non-finite numbers become null)."""
-        finite: dict[str, Any] = _finite(self._snapshot())
+        finite: dict[str, Any] = finite_json(self._snapshot())
         return finite
 
     def _snapshot(self) -> dict[str, Any]:
@@ -590,7 +470,7 @@ class _Daemon:
             "state": s.state.value,
             "phase": s.phase,
             "last_gesture": s.last_gesture.value if s.last_gesture else None,
-            "last_answer": _answer(self.observer.last_answer),
+            "last_answer": answer_json(self.observer.last_answer),
             "last_detection": None
             if s.last_detection is None
             else {"label": s.last_detection.label, "score": s.last_detection.score},
@@ -628,7 +508,7 @@ class _Daemon:
                 "min_height_m": self.config.envelope.min_height_m,
                 "max_height_m": self.config.envelope.max_height_m,
             },
-            "watch": _watch_status(self.registry.status(), self.streams),
+            "watch": watch_status(self.registry.status(), self.streams),
             "watch_page": self._watch_page(),
             "last_sample": self.trace.sample(),
             "signals": self.trace.signals(),
@@ -809,53 +689,3 @@ class _Daemon:
             await self.vehicle.close()
         if self.recorder is not None:
             self.recorder.close()
-
-
-def _finite(value: Any) -> Any:
-    """Return ``value`` with NaN and infinities replaced by None (JSON has neither).
-
-    A correlation over a perfectly still window is NaN, for one.
-    """
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
-    return value
-
-
-#: Peer events in the status JSON (the registry keeps 200; the push is 10 Hz).
-_STATUS_EVENTS = 20
-
-
-def _answer(state: PushState | None) -> dict[str, Any] | None:
-    """Return what the machine answered to the last gesture (taken or refused)."""
-    if state is None or state.gesture is None:
-        return None
-    return {
-        "gesture": state.gesture.value,
-        "accepted": state.accepted,
-        "message": state.message,
-    }
-
-
-def _watch_status(status: WatchLinkStatus, streams: StreamMonitor) -> dict[str, Any]:
-    """Return the watch link's status as JSON-ready data.
-
-    ``rejected`` is keyed ``"transport/code"`` (JSON keys are strings), roles
-    are names, and only the latest events are included. ``streams`` says
-    what each connected watch streams (rate, sensors, the warnings that
-    hold); ``notices`` are the latest stream and app notices.
-    """
-    plain = asdict(status)
-    plain["streams"] = [asdict(r) for r in streams.reports()]
-    plain["notices"] = [asdict(n) for n in streams.recent()][-_STATUS_EVENTS:]
-    plain["rejected"] = {
-        f"{transport}/{code}": count
-        for (transport, code), count in status.rejected.items()
-    }
-    plain["events"] = plain["events"][-_STATUS_EVENTS:]
-    for peer, info in zip(plain["peers"], status.peers, strict=True):
-        peer["role"] = info.role.name.lower()
-    return plain
