@@ -35,9 +35,9 @@ from tests.support.sim import start_sim
 from wristlinkd.adapters.vehicle.backends import create_link
 from wristlinkd.adapters.vehicle.base import (
     Autopilot,
-    LinkStatus,
     VehicleLink,
     VehicleLinkSettings,
+    VehicleLinkStatus,
 )
 from wristlinkd.adapters.vehicle.tlog import TlogWriter
 from wristlinkd.core.control import (
@@ -148,7 +148,7 @@ class Recording:
     marks: dict[str, float] = field(default_factory=dict)
     unix_marks: dict[str, float] = field(default_factory=dict)
     early_takeoff: VehicleEvent | None = None
-    status: LinkStatus | None = None
+    status: VehicleLinkStatus | None = None
     failure: str = ""
     firmware_log: str = ""
     homes_amsl_m: list[tuple[float, float]] = field(default_factory=list)

@@ -45,9 +45,9 @@ from typing import Any
 from tests.firmware.child import ChildFailed, in_process
 from tests.support.firmware import Fix
 from tests.support.firmware_rig import FirmwareRig
-from wristlinkd.adapters.vehicle.autopilots import PX4_AUTO_LOITER, FlightMode
 from wristlinkd.adapters.vehicle.base import Autopilot
 from wristlinkd.core.protocol import Haptic, StateReport
+from wristlinkd.operations.modes import PX4_AUTO_LOITER, FlightMode
 from wristlinkd.scenario.pilot import PilotError, Received, ScriptedPilot
 from wristlinkd.scenario.rig import SentSetpoint, read_setpoints, to_teleoperation
 

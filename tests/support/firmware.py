@@ -70,8 +70,8 @@ from typing import IO, Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
-from wristlinkd.adapters.vehicle.autopilots import mode_name
 from wristlinkd.adapters.vehicle.base import Autopilot
+from wristlinkd.operations.modes import mode_name
 
 __all__ = [
     "ARDUCOPTER_BASE_PORTS",

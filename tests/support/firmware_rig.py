@@ -36,9 +36,9 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
 from tests.support.firmware import Sitl, run_sitl
-from wristlinkd.adapters.vehicle.autopilots import FlightMode
 from wristlinkd.adapters.vehicle.base import Autopilot
 from wristlinkd.core.forearm import Person
+from wristlinkd.operations.modes import FlightMode
 from wristlinkd.scenario.motion import WatchMotion, personal_model
 from wristlinkd.scenario.pilot import ScriptedPilot
 from wristlinkd.scenario.rig import (

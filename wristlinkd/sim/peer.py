@@ -42,7 +42,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from wristlinkd.adapters.vehicle.transport import Transport, open_transport
+from wristlinkd.adapters.vehicle.transport import ByteTransport, open_transport
 from wristlinkd.core.endpoints import Endpoint, HostPort, Scheme
 from wristlinkd.sim.autopilot import (
     Autopilot,
@@ -211,8 +211,8 @@ class SimPeer:
         self._endpoint = options.endpoint
         self._rng = random.Random(options.seed + 1)
         self.ap: Autopilot | None = None
-        self._transport: Transport | None = None
-        self._control: Transport | None = None
+        self._transport: ByteTransport | None = None
+        self._control: ByteTransport | None = None
         self._control_buf = bytearray()
         self._encoder = self._codec()
         self._decoder = self._codec()

@@ -23,7 +23,7 @@ from typing import Any
 from tests.adapters.vehicle.harness import Flavour, Rig, open_rig
 from tests.adapters.vehicle.peerproc import Frame
 from tests.conftest import WAIT_S
-from wristlinkd.adapters.vehicle.base import LinkStatus, Loiter
+from wristlinkd.adapters.vehicle.base import Loiter, VehicleLinkStatus
 from wristlinkd.adapters.vehicle.tlog import TlogWriter
 from wristlinkd.core.effects import Flip, Hold, Land, SetpointFlu, Takeoff
 from wristlinkd.core.events import (
@@ -60,7 +60,7 @@ class Recording:
     telemetry: dict[str, VehicleTelemetry] = field(default_factory=dict)
     peer: dict[str, dict[str, Any]] = field(default_factory=dict)
     times: dict[str, float] = field(default_factory=dict)
-    status: LinkStatus | None = None
+    status: VehicleLinkStatus | None = None
     setpoints_sent_before_pause: int = 0
     tlog_path: Path | None = None
     tlog_records: int = 0

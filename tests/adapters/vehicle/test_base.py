@@ -9,14 +9,6 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import WAIT_S
-from wristlinkd.adapters.vehicle.autopilots import (
-    PX4_AUTO_LAND,
-    PX4_AUTO_LOITER,
-    PX4_AUTO_TAKEOFF,
-    PX4_OFFBOARD,
-    mode_name,
-    px4_custom_mode,
-)
 from wristlinkd.adapters.vehicle.base import (
     Autopilot,
     EventChannel,
@@ -41,6 +33,14 @@ from wristlinkd.core.events import (
 )
 from wristlinkd.core.machine_types import FlipDirection
 from wristlinkd.core.telemetry import VehicleTelemetry
+from wristlinkd.operations.modes import (
+    PX4_AUTO_LAND,
+    PX4_AUTO_LOITER,
+    PX4_AUTO_TAKEOFF,
+    PX4_OFFBOARD,
+    mode_name,
+    px4_custom_mode,
+)
 
 ENDPOINT = parse_endpoint("udpin://127.0.0.1:0")
 

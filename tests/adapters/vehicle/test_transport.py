@@ -14,7 +14,7 @@ import pytest
 
 from tests.conftest import TICK_S, WAIT_S
 from wristlinkd.adapters.vehicle.transport import (
-    Transport,
+    ByteTransport,
     TransportUnavailable,
     open_transport,
 )
@@ -300,7 +300,7 @@ async def test_unavailable_endpoint_raises(url: str, inbox: Inbox) -> None:
 
 async def test_port_in_use_raises(inbox: Inbox) -> None:
     """Binding a port in use raises TransportUnavailable (startup exits 69)."""
-    first: Transport = await open_transport(
+    first: ByteTransport = await open_transport(
         parse_endpoint("tcpin://127.0.0.1:0"), inbox.on_data
     )
     try:

@@ -33,10 +33,10 @@ import string
 from collections import deque
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
-from enum import StrEnum
 from pathlib import Path
 from typing import Protocol
 
+from wristlinkd.core.clock import Clock
 from wristlinkd.core.effects import (
     Flip,
     Hold,
@@ -56,19 +56,19 @@ from wristlinkd.core.events import (
     VehicleEvent,
 )
 from wristlinkd.core.telemetry import VehicleTelemetry
+from wristlinkd.operations.modes import Autopilot
 
 __all__ = [
     "MIN_STREAM_BEFORE_MODE_S",
     "Autopilot",
-    "Clock",
     "EventChannel",
     "LinkCommand",
     "LinkCounters",
-    "LinkStatus",
     "Loiter",
     "SigningKeyError",
     "VehicleLink",
     "VehicleLinkSettings",
+    "VehicleLinkStatus",
     "VehicleUnavailable",
     "command_name",
     "failure_event",
@@ -76,18 +76,9 @@ __all__ = [
     "read_signing_key",
 ]
 
-Clock = Callable[[], float]
-
 #: Setpoints must have streamed this long before a switch into GUIDED /
 #: OFFBOARD (PX4 refuses OFFBOARD without a stream; issue 5 asks >= 1 s).
 MIN_STREAM_BEFORE_MODE_S = 1.0
-
-
-class Autopilot(StrEnum):
-    """Which flight stack is on the other end."""
-
-    ARDUPILOT = "ardupilot"
-    PX4 = "px4"
 
 
 class VehicleUnavailable(WristlinkError):
@@ -176,7 +167,7 @@ class VehicleLinkSettings:
 
 @dataclass(slots=True)
 class LinkCounters:
-    """What a link counts and its last command (a copy in :class:`LinkStatus`).
+    """What a link counts and its last command (a copy in :class:`VehicleLinkStatus`).
 
     Attributes:
         last_command: the last command the backend ran, e.g. ``"takeoff"``.
@@ -202,7 +193,7 @@ class LinkCounters:
 
 
 @dataclass(frozen=True, slots=True)
-class LinkStatus:
+class VehicleLinkStatus:
     """Link health for the status endpoint and the log (not a core input).
 
     Attributes:
@@ -232,7 +223,7 @@ class VehicleLink(Protocol):
         ...
 
     @property
-    def status(self) -> LinkStatus:
+    def status(self) -> VehicleLinkStatus:
         """Return link health counters and the last command result."""
         ...
 

@@ -44,25 +44,15 @@ from collections.abc import AsyncIterator, Callable, Coroutine, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
-from wristlinkd.adapters.vehicle.autopilots import (
-    COPTER_LAND,
-    PX4_AUTO_LAND,
-    PX4_AUTO_LOITER,
-    PX4_AUTO_TAKEOFF,
-    FlightMode,
-    guided_mode,
-    mode_name,
-)
 from wristlinkd.adapters.vehicle.base import (
     MIN_STREAM_BEFORE_MODE_S,
     Autopilot,
-    Clock,
     EventChannel,
     LinkCommand,
     LinkCounters,
-    LinkStatus,
     Loiter,
     VehicleLinkSettings,
+    VehicleLinkStatus,
     VehicleUnavailable,
     command_name,
     failure_event,
@@ -73,7 +63,8 @@ from wristlinkd.adapters.vehicle.tracking import (
     MAV_LANDED_STATE_IN_AIR,
     TelemetryTracker,
 )
-from wristlinkd.adapters.vehicle.transport import Transport, open_transport
+from wristlinkd.adapters.vehicle.transport import ByteTransport, open_transport
+from wristlinkd.core.clock import Clock
 from wristlinkd.core.effects import Flip, Hold, Land, SetpointFlu, Takeoff
 from wristlinkd.core.endpoints import Scheme
 from wristlinkd.core.events import (
@@ -87,6 +78,15 @@ from wristlinkd.core.events import (
 )
 from wristlinkd.core.machine_types import FlipDirection
 from wristlinkd.core.telemetry import VehicleTelemetry
+from wristlinkd.operations.modes import (
+    COPTER_LAND,
+    PX4_AUTO_LAND,
+    PX4_AUTO_LOITER,
+    PX4_AUTO_TAKEOFF,
+    FlightMode,
+    guided_mode,
+    mode_name,
+)
 
 __all__ = [
     "COMPONENT_ID",
@@ -202,7 +202,7 @@ class LinkEngine:
         self._tlog = tlog
         self._px4 = settings.autopilot is Autopilot.PX4
         self._guided = guided_mode(settings.autopilot)
-        self._transport: Transport | None = None
+        self._transport: ByteTransport | None = None
         self._tracker = TelemetryTracker(settings.autopilot)
         self._events: EventChannel | None = None
         self._target: tuple[int, int] | None = None
@@ -268,7 +268,7 @@ class LinkEngine:
         raise StepFailed("this backend cannot fly ArduCopter flips")
 
     def _signing_state(self) -> str:
-        """Return the signing state for :class:`LinkStatus`."""
+        """Return the signing state for :class:`VehicleLinkStatus`."""
         return "off"
 
     def _no_ack_hint(self) -> str:
@@ -287,10 +287,10 @@ class LinkEngine:
         return self._snapshot_cache
 
     @property
-    def status(self) -> LinkStatus:
+    def status(self) -> VehicleLinkStatus:
         """Return link health counters and the last command result."""
         t = self._transport
-        return LinkStatus(
+        return VehicleLinkStatus(
             connected=bool(t and t.connected),
             local_port=t.local_port if t else None,
             system_id=self._target[0] if self._target else None,

@@ -38,8 +38,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
-from wristlinkd.adapters.vehicle.autopilots import COPTER_ALT_HOLD, COPTER_FLIP
-from wristlinkd.adapters.vehicle.base import Clock, VehicleLinkSettings
+from wristlinkd.adapters.vehicle.base import VehicleLinkSettings
 from wristlinkd.adapters.vehicle.engine import (
     COMPONENT_ID,
     MAV_AUTOPILOT_INVALID,
@@ -53,7 +52,9 @@ from wristlinkd.adapters.vehicle.engine import (
     StepFailed,
 )
 from wristlinkd.adapters.vehicle.tlog import TlogWriter
+from wristlinkd.core.clock import Clock
 from wristlinkd.core.machine_types import FlipDirection
+from wristlinkd.operations.modes import COPTER_ALT_HOLD, COPTER_FLIP
 
 __all__ = [
     "COMPONENT_ID",

@@ -55,8 +55,7 @@ from mavsdk.plugins.mavlink_direct import (
 )
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
-from wristlinkd.adapters.vehicle.autopilots import PX4_AUTO_LOITER
-from wristlinkd.adapters.vehicle.base import Autopilot, Clock, VehicleLinkSettings
+from wristlinkd.adapters.vehicle.base import Autopilot, VehicleLinkSettings
 from wristlinkd.adapters.vehicle.engine import (
     COMPONENT_ID,
     RESULT_ACCEPTED,
@@ -67,6 +66,8 @@ from wristlinkd.adapters.vehicle.engine import (
     StepFailed,
 )
 from wristlinkd.adapters.vehicle.tlog import TlogWriter
+from wristlinkd.core.clock import Clock
+from wristlinkd.operations.modes import PX4_AUTO_LOITER
 
 __all__ = ["MavsdkLink"]
 

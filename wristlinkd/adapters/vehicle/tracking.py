@@ -21,9 +21,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from wristlinkd.adapters.vehicle.autopilots import mode_name
 from wristlinkd.adapters.vehicle.base import Autopilot
 from wristlinkd.core.telemetry import VehicleTelemetry
+from wristlinkd.operations.modes import mode_name
 
 __all__ = [
     "MAV_LANDED_STATE_IN_AIR",

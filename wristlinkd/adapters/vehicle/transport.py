@@ -14,7 +14,7 @@ serial     a tty in raw mode at BAUD, read with ``loop.add_reader``;
 
 ``send`` never blocks and never raises: with no peer (yet), or with the
 outgoing buffer over ``max_buffer_bytes`` (a stalled serial radio), the data
-is dropped and counted in :attr:`Transport.stats`; MAVLink streams are
+is dropped and counted in :attr:`ByteTransport.stats`; MAVLink streams are
 periodic, so the next message supersedes it.
 """
 
@@ -34,9 +34,9 @@ from typing import Protocol, cast
 from wristlinkd.core.endpoints import Endpoint, Scheme
 
 __all__ = [
+    "ByteTransport",
     "OnConnection",
     "OnData",
-    "Transport",
     "TransportStats",
     "TransportUnavailable",
     "open_transport",
@@ -79,7 +79,7 @@ class TransportStats:
     disconnects: int = 0
 
 
-class Transport(Protocol):
+class ByteTransport(Protocol):
     """A byte pipe to one MAVLink peer."""
 
     stats: TransportStats
@@ -465,7 +465,7 @@ async def open_transport(
     *,
     max_buffer_bytes: int = 64 * 1024,
     retry_s: float = 1.0,
-) -> Transport:
+) -> ByteTransport:
     """Open ``endpoint`` and start delivering what arrives to ``on_data``.
 
     Args:

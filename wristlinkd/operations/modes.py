@@ -1,18 +1,21 @@
-"""Flight-mode numbers and names of ArduCopter and PX4, as both backends need them.
+"""The two flight stacks, and their flight-mode numbers and names.
 
 ArduCopter's HEARTBEAT ``custom_mode`` is its mode number (``Mode::Number``);
 ``MAV_CMD_DO_SET_MODE`` takes param1 = 1 (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
 and param2 = that number. PX4 packs a main mode and a sub mode:
 ``custom_mode = main << 16 | sub << 24`` (``px4_custom_mode.h``), and
 DO_SET_MODE takes param1 = 1, param2 = main, param3 = sub.
-FIRMWARE-NOTES.md lists the values measured on both SITLs.
+The names and numbers are pymavlink.mavutil's tables (``mode_mapping_acm``,
+``PX4_CUSTOM_MAIN_MODE_*``, ``PX4_CUSTOM_SUB_MODE_AUTO_*``); FIRMWARE-NOTES.md
+lists the values measured on both SITLs.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
-from wristlinkd.adapters.vehicle.base import Autopilot
+from pymavlink import mavutil
 
 __all__ = [
     "COPTER_ALT_HOLD",
@@ -23,11 +26,19 @@ __all__ = [
     "PX4_AUTO_LOITER",
     "PX4_AUTO_TAKEOFF",
     "PX4_OFFBOARD",
+    "Autopilot",
     "FlightMode",
     "guided_mode",
     "mode_name",
     "px4_custom_mode",
 ]
+
+
+class Autopilot(StrEnum):
+    """Which flight stack is on the other end."""
+
+    ARDUPILOT = "ardupilot"
+    PX4 = "px4"
 
 
 @dataclass(frozen=True, slots=True)
@@ -45,55 +56,29 @@ class FlightMode:
     params: tuple[float, float, float]
 
 
-_COPTER_NAMES = {
-    0: "STABILIZE",
-    1: "ACRO",
-    2: "ALT_HOLD",
-    3: "AUTO",
-    4: "GUIDED",
-    5: "LOITER",
-    6: "RTL",
-    7: "CIRCLE",
-    9: "LAND",
-    11: "DRIFT",
-    13: "SPORT",
-    14: "FLIP",
-    15: "AUTOTUNE",
-    16: "POSHOLD",
-    17: "BRAKE",
-    18: "THROW",
-    19: "AVOID_ADSB",
-    20: "GUIDED_NOGPS",
-    21: "SMART_RTL",
-    22: "FLOWHOLD",
-    23: "FOLLOW",
-    24: "ZIGZAG",
-    25: "SYSTEMID",
-    26: "AUTOROTATE",
-    27: "AUTO_RTL",
-    28: "TURTLE",
-}
+#: ArduCopter's mode numbers and names: pymavlink's table.
+_COPTER_NAMES: dict[int, str] = mavutil.mode_mapping_acm
 
+
+def _px4_names(prefix: str) -> dict[int, str]:
+    """Return pymavlink's ``PX4_CUSTOM_<prefix>_<NAME>`` constants by value."""
+    return {
+        int(getattr(mavutil, name)): name.removeprefix(prefix)
+        for name in dir(mavutil)
+        if name.startswith(prefix)
+    }
+
+
+#: PX4's main modes (``px4_custom_mode.h``): pymavlink's constants, and the
+#: two it does not name.
 _PX4_MAIN = {
-    1: "MANUAL",
-    2: "ALTCTL",
-    3: "POSCTL",
-    4: "AUTO",
-    5: "ACRO",
-    6: "OFFBOARD",
-    7: "STABILIZED",
-    8: "RATTITUDE",
+    **_px4_names("PX4_CUSTOM_MAIN_MODE_"),
     9: "SIMPLE",
     10: "TERMINATION",
 }
+#: AUTO's sub modes: pymavlink's constants, and the two it does not name.
 _PX4_AUTO_SUB = {
-    1: "READY",
-    2: "TAKEOFF",
-    3: "LOITER",
-    4: "MISSION",
-    5: "RTL",
-    6: "LAND",
-    8: "FOLLOW_TARGET",
+    **_px4_names("PX4_CUSTOM_SUB_MODE_AUTO_"),
     9: "PRECLAND",
     10: "VTOL_TAKEOFF",
 }
