@@ -38,24 +38,22 @@ from typing import Protocol
 
 from wristlinkd.core.clock import Clock
 from wristlinkd.core.effects import (
-    Flip,
-    Hold,
-    Land,
     SetpointFlu,
-    Takeoff,
-    VehicleCommand,
 )
 from wristlinkd.core.endpoints import Endpoint
 from wristlinkd.core.errors import WristlinkError
 from wristlinkd.core.events import (
-    CommandRejected,
-    FlipFailed,
-    LandingFailed,
-    TakeoffFailed,
     TelemetryUpdated,
     VehicleEvent,
 )
 from wristlinkd.core.telemetry import VehicleTelemetry
+from wristlinkd.operations.commands import (
+    LinkCommand,
+    Loiter,
+    command_name,
+    failure_event,
+)
+from wristlinkd.operations.flows import MIN_STREAM_BEFORE_MODE_S
 from wristlinkd.operations.modes import Autopilot
 
 __all__ = [
@@ -76,10 +74,6 @@ __all__ = [
     "read_signing_key",
 ]
 
-#: Setpoints must have streamed this long before a switch into GUIDED /
-#: OFFBOARD (PX4 refuses OFFBOARD without a stream; issue 5 asks >= 1 s).
-MIN_STREAM_BEFORE_MODE_S = 1.0
-
 
 class VehicleUnavailable(WristlinkError):
     """No usable vehicle answered in time (the daemon exits 69)."""
@@ -87,20 +81,6 @@ class VehicleUnavailable(WristlinkError):
 
 class SigningKeyError(WristlinkError):
     """The MAVLink signing key file is missing or malformed."""
-
-
-@dataclass(frozen=True, slots=True)
-class Loiter:
-    """Hand the vehicle to the autopilot's own position hold (shutdown).
-
-    Unlike :class:`~wristlinkd.core.effects.Hold`, this needs no setpoints
-    from us afterwards: PX4 goes to AUTO.LOITER; ArduCopter stays in GUIDED,
-    which brakes and holds when the stream stops (its LOITER would follow
-    the RC throttle, and SITL's idle throttle input descends).
-    """
-
-
-LinkCommand = VehicleCommand | Loiter
 
 
 @dataclass(frozen=True, slots=True)
@@ -379,30 +359,3 @@ class EventChannel:
                 return
             self._wake.clear()
             await self._wake.wait()
-
-
-def command_name(command: LinkCommand) -> str:
-    """Return a command in words, as logs and CommandRejected name it."""
-    match command:
-        case Takeoff(height_m=h):
-            return f"takeoff to {h:.1f} m"
-        case Land():
-            return "land"
-        case Hold():
-            return "hold"
-        case Loiter():
-            return "loiter"
-        case Flip(direction=d):
-            return f"flip {d.value}"
-
-
-def failure_event(command: LinkCommand, reason: str) -> VehicleEvent:
-    """Return the event that reports ``command`` failing for ``reason``."""
-    match command:
-        case Takeoff():
-            return TakeoffFailed(reason)
-        case Land():
-            return LandingFailed(reason)
-        case Flip(direction=d):
-            return FlipFailed(d, reason)
-    return CommandRejected(command_name(command), reason)

@@ -28,7 +28,6 @@ On the wire (issue 5, FIRMWARE-NOTES.md):
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import operator
 import struct
@@ -41,7 +40,6 @@ from pymavlink.dialects.v20 import ardupilotmega as dialect
 from wristlinkd.adapters.vehicle.base import VehicleLinkSettings
 from wristlinkd.adapters.vehicle.engine import (
     COMPONENT_ID,
-    MAV_AUTOPILOT_INVALID,
     RESULT_ACCEPTED,
     RESULT_IN_PROGRESS,
     RESULTS,
@@ -53,8 +51,8 @@ from wristlinkd.adapters.vehicle.engine import (
 )
 from wristlinkd.adapters.vehicle.tlog import TlogWriter
 from wristlinkd.core.clock import Clock
-from wristlinkd.core.machine_types import FlipDirection
-from wristlinkd.operations.modes import COPTER_ALT_HOLD, COPTER_FLIP
+from wristlinkd.operations.flows import RC_MID_US
+from wristlinkd.operations.machine import MAV_AUTOPILOT_INVALID
 
 __all__ = [
     "COMPONENT_ID",
@@ -77,10 +75,6 @@ _SIGNING_EPOCH_S = 1420070400
 #: (channels 1-8); for channels 9-18 0 means "ignore".
 _RC_IGNORE = 65535
 _RC_RELEASE = 0
-_RC_MID = 1500
-#: ArduCopter flips left when the roll stick is left of centre at FLIP's
-#: start (mode_flip.cpp); this is a small deflection, well under 40 degrees.
-_RC_ROLL_LEFT = 1400
 _RC_PERIOD_S = 0.1
 
 # SET_POSITION_TARGET_LOCAL_NED as pymavlink's dialect packs it (MAVLink 2,
@@ -190,8 +184,10 @@ class MavlinkLink(LinkEngine):
         self._pending: dict[int, asyncio.Future[Any]] = {}
         self._command_locks: dict[int, asyncio.Lock] = {}
         self._rc_task: asyncio.Task[None] | None = None
-        self._rc_roll = _RC_MID
+        self._rc_roll = RC_MID_US
         self._rc_active = False
+
+    FLIPS_BY_RC = True
 
     # -- LinkEngine hooks --------------------------------------------------------
 
@@ -255,8 +251,6 @@ class MavlinkLink(LinkEngine):
                 try:
                     async with asyncio.timeout(self.settings.command_timeout_s):
                         ack = await asyncio.shield(future)
-                except StepFailed as e:
-                    raise StepFailed(f"{name}: {e}") from None
                 except TimeoutError:
                     log.debug("%s: no COMMAND_ACK (attempt %d)", name, attempt + 1)
                     continue
@@ -279,77 +273,28 @@ class MavlinkLink(LinkEngine):
                 return
             future.set_result(msg)
 
-    def _link_lost(self) -> None:
-        for future in self._pending.values():
-            if not future.done():
-                future.set_exception(StepFailed("vehicle link lost"))
-
     def _no_ack_hint(self) -> str:
-        if self._vehicle_signs and self.settings.signing_key is None:
-            return (
-                "; the autopilot signs its traffic and ignores unsigned "
-                "commands: set vehicle.signing_key_file"
-            )
-        if self.settings.signing_key is not None and self._bad_signatures:
-            return "; the vehicle's signatures fail: wrong signing key?"
-        return ""
+        return self._ops.signing.no_ack_hint()
 
     def _signing_state(self) -> str:
-        if self.settings.signing_key is None:
-            return "vehicle signs, we do not" if self._vehicle_signs else "off"
-        if self._bad_signatures and not self._vehicle_signs:
-            return "bad signatures from the vehicle: wrong key?"
-        if self._vehicle_signs or not self._heard:
-            return "on"
-        return "on (vehicle unsigned)"
+        return self._ops.signing.state(self._ops.heard)
 
-    # -- the flip ----------------------------------------------------------------
+    # -- RC overrides (ArduCopter flips) ---------------------------------------
 
-    async def _ardupilot_flip(self, direction: FlipDirection) -> None:
-        t = self._tracker
-        step_s = self.settings.flip_step_timeout_s
-        self._rc_roll = _RC_MID
-        self._rc_active = True
-        self._rc_task = self._spawn(self._rc_override_loop(), "rc override")
-        done = False
-        try:
-            # Throttle at mid before ALT_HOLD, or it descends (FIRMWARE-NOTES).
-            self._send_rc()
-            await self._set_mode(COPTER_ALT_HOLD)
-            if direction is FlipDirection.LEFT:
-                self._rc_roll = _RC_ROLL_LEFT
-                self._send_rc()
-            seen = self._heartbeats
-            await self._set_mode(COPTER_FLIP, confirm=False)
-            self._rc_roll = _RC_MID
-            self._send_rc()
-            # Every heartbeat after FLIP's ack shows FLIP until the roll ends;
-            # then ArduCopter returns to ALT_HOLD by itself (~1.2 s).
-            await self._until(
-                lambda: (
-                    self._heartbeats > seen and t.custom_mode != COPTER_FLIP.custom_mode
-                ),
-                step_s,
-                "waiting for the flip to end",
-            )
-            if t.custom_mode != COPTER_ALT_HOLD.custom_mode:
-                raise StepFailed(f"the flip ended in {t.mode}, not ALT_HOLD")
-            await self._set_mode(self._guided)
-            done = True
-        finally:
+    def _rc_override(self, roll_us: int | None) -> None:
+        if roll_us is None:
             self._stop_rc()
-            if (
-                not done
-                and not self._closed
-                and self._link_ok
-                and t.custom_mode != self._guided.custom_mode
-            ):
-                # Best effort: back under guided control before reporting.
-                with contextlib.suppress(StepFailed):
-                    await self._set_mode(self._guided)
+            return
+        self._rc_roll = roll_us
+        if not self._rc_active:
+            self._rc_active = True
+            self._rc_task = self._spawn(self._rc_override_loop(), "rc override")
+        self._send_rc()
 
     def _send_rc(self) -> None:
-        self._send_rc_channels((self._rc_roll, _RC_MID, _RC_MID, _RC_MID), _RC_IGNORE)
+        self._send_rc_channels(
+            (self._rc_roll, RC_MID_US, RC_MID_US, RC_MID_US), _RC_IGNORE
+        )
 
     def _send_rc_release(self) -> None:
         for _ in range(3):
@@ -406,7 +351,7 @@ class MavlinkLink(LinkEngine):
         self._badsig_seen = mav.signing.badsig_count
         if bad:
             return False
-        return not self._vehicle_signs or msg_id == _RADIO_STATUS
+        return not self._ops.signing.vehicle_signs or msg_id == _RADIO_STATUS
 
     def _signing_timestamp(self) -> int:
         """Return now in signing's units: 10 us since 2015-01-01."""

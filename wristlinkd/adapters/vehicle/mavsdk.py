@@ -46,7 +46,7 @@ from typing import Any
 
 import mavsdk
 from mavsdk import ComponentType, Configuration, Mavsdk
-from mavsdk.plugins.action import Action, ActionResult
+from mavsdk.plugins.action import Action as MavsdkAction, ActionResult
 from mavsdk.plugins.mavlink_direct import (
     MavlinkDirect,
     MavlinkDirectError,
@@ -67,7 +67,7 @@ from wristlinkd.adapters.vehicle.engine import (
 )
 from wristlinkd.adapters.vehicle.tlog import TlogWriter
 from wristlinkd.core.clock import Clock
-from wristlinkd.operations.modes import PX4_AUTO_LOITER
+from wristlinkd.operations.intents import Action, SendCommand
 
 __all__ = ["MavsdkLink"]
 
@@ -86,6 +86,11 @@ _ACTION_WORDS = {
     ActionResult.TIMEOUT: "no COMMAND_ACK (timed out)",
     ActionResult.UNSUPPORTED: "unsupported",
     ActionResult.FAILED: "failed",
+}
+_ACTION_CALLS = {
+    Action.ARM: "arm_async",
+    Action.LAND: "land_async",
+    Action.HOLD: "hold_async",
 }
 _logging_routed = False
 
@@ -158,6 +163,8 @@ class MavsdkLink(LinkEngine):
         # command waits for these first: a late "hold" must not follow "land".
         self._inflight: set[asyncio.Future[Any]] = set()
 
+    LANDS_BY_ACTION = True
+
     # -- LinkEngine hooks --------------------------------------------------------
 
     async def _started(self) -> None:
@@ -193,11 +200,6 @@ class MavsdkLink(LinkEngine):
         self._direct = self._action = self._system = None
         if sdk is not None:
             sdk.destroy()
-
-    def _link_lost(self) -> None:
-        for future in self._pending:
-            if not future.done():
-                future.set_exception(StepFailed("vehicle link lost"))
 
     def _send_setpoint(
         self,
@@ -266,22 +268,14 @@ class MavsdkLink(LinkEngine):
             words = RESULTS.get(code, f"result {code}")
             raise StepFailed(f"{name}: {words}{self._said_since(since)}")
 
-    async def _arm(self) -> None:
-        if self._tracker.armed:
+    async def _send_command(self, intent: SendCommand) -> None:
+        # Arm, land and hold go through MAVSDK's Action plugin, the rest as
+        # COMMAND_LONGs through MavlinkDirect.
+        if intent.action is None:
+            await self._command(intent.name, intent.command, intent.params)
             return
-        seen = self._heartbeats
-        await self._action_call("arm", "arm_async")
-        await self._confirm_armed(seen)
-
-    async def _land_mode(self) -> None:
-        await self._action_call("land", "land_async")
-
-    async def _loiter_mode(self) -> None:
-        if self._tracker.custom_mode == PX4_AUTO_LOITER.custom_mode:
-            return
-        seen = self._heartbeats
-        await self._action_call("hold", "hold_async")
-        await self._confirm_mode(PX4_AUTO_LOITER, seen)
+        name = intent.action.value
+        await self._action_call(name, _ACTION_CALLS[intent.action])
 
     # -- MAVSDK plumbing ---------------------------------------------------------
 
@@ -303,7 +297,7 @@ class MavsdkLink(LinkEngine):
         else:
             return
         self._system = system
-        self._action = Action(system)
+        self._action = MavsdkAction(system)
         self._direct = MavlinkDirect(system)
         assert self._discovered is not None
         self._discovered.set()
@@ -381,8 +375,6 @@ class MavsdkLink(LinkEngine):
         try:
             async with asyncio.timeout(deadline):
                 args = await asyncio.shield(future)
-        except StepFailed as e:
-            raise StepFailed(f"{name}: {e}") from None
         except TimeoutError:
             raise StepFailed(
                 f"{name}: MAVSDK gave no result in {deadline:.1f} s"

@@ -1,4 +1,4 @@
-"""Decoded MAVLink telemetry -> :class:`VehicleTelemetry`, shared by both backends.
+"""Decoded vehicle messages -> :class:`VehicleTelemetry`, shared by both backends.
 
 Readiness (issue 5, FIRMWARE-NOTES.md):
 
@@ -19,11 +19,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
-from wristlinkd.adapters.vehicle.base import Autopilot
 from wristlinkd.core.telemetry import VehicleTelemetry
-from wristlinkd.operations.modes import mode_name
+from wristlinkd.operations.messages import (
+    Attitude,
+    BatteryStatus,
+    EkfStatus,
+    ExtendedSysState,
+    GlobalPosition,
+    Heartbeat,
+    HomePosition,
+    LocalPosition,
+    PositionTarget,
+    SysStatus,
+    VehicleMessage,
+)
+from wristlinkd.operations.modes import Autopilot, mode_name
 
 __all__ = [
     "MAV_LANDED_STATE_IN_AIR",
@@ -35,7 +46,6 @@ __all__ = [
 EKF_POS_HORIZ_ABS = 16
 EKF_CONST_POS_MODE = 128
 MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
-MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_LANDED_STATE_ON_GROUND = 1
 MAV_LANDED_STATE_IN_AIR = 2
 #: GLOBAL_POSITION_INT older than this no longer gives the height.
@@ -87,57 +97,58 @@ class TelemetryTracker:
             return ""
         return mode_name(self.autopilot, self.custom_mode)
 
-    def update(self, msg: Any, now: float) -> bool:
+    def update(self, msg: VehicleMessage, now: float) -> bool:
         """Apply one decoded message; return whether a state flag changed.
 
         State flags (armed, mode, readiness, airborne) go to the core at once;
         the rest waits for the telemetry rate.
         """
         before = self._flags()
-        kind = msg.get_type()
-        if kind == "HEARTBEAT":
-            self.custom_mode = int(msg.custom_mode)
-            self.armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
-            self.system_status = int(msg.system_status)
-        elif kind == "SYS_STATUS":
-            self.sensors_health = int(msg.onboard_control_sensors_health)
-            if msg.battery_remaining >= 0:
-                self.battery_fraction = min(1.0, msg.battery_remaining / 100.0)
-        elif kind == "BATTERY_STATUS":
-            if msg.battery_remaining >= 0:
-                self.battery_fraction = min(1.0, msg.battery_remaining / 100.0)
-        elif kind == "EKF_STATUS_REPORT":
-            self.ekf_flags = int(msg.flags)
-        elif kind == "ATTITUDE":
-            if math.isfinite(msg.yaw):
-                self.yaw_rad = math.remainder(float(msg.yaw), math.tau)
-        elif kind == "LOCAL_POSITION_NED":
-            values = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
-            if all(math.isfinite(v) for v in values):
-                self.local_ned_m = (float(msg.x), float(msg.y), float(msg.z))
-                self.velocity_ned_m_s = (float(msg.vx), float(msg.vy), float(msg.vz))
-        elif kind == "GLOBAL_POSITION_INT":
-            self.relative_alt_m = msg.relative_alt / 1000.0
-            self.global_time_s = now
-            self.global_home_amsl_m = (msg.alt - msg.relative_alt) / 1000.0
-            if not self._home_from_home_position:
-                self.home_amsl_m = self.global_home_amsl_m
-        elif kind == "HOME_POSITION":
-            self.home_amsl_m = msg.altitude / 1000.0
-            self._home_from_home_position = True
-            home = (msg.x, msg.y, msg.z)
-            if all(math.isfinite(v) for v in home):
-                self.home_local_ned_m = (float(msg.x), float(msg.y), float(msg.z))
-        elif kind == "EXTENDED_SYS_STATE":
-            self.landed_state = int(msg.landed_state) or None
-        elif kind == "POSITION_TARGET_LOCAL_NED":
-            velocity = (float(msg.vx), float(msg.vy), float(msg.vz))
-            if all(math.isfinite(v) for v in velocity):
-                self.echo = PositionTargetEcho(
-                    now, int(msg.coordinate_frame), int(msg.type_mask), velocity
-                )
-        else:
-            return False
+        match msg:
+            case Heartbeat():
+                self.custom_mode = msg.custom_mode
+                self.armed = msg.armed
+                self.system_status = msg.system_status
+            case SysStatus():
+                self.sensors_health = msg.sensors_health
+                if msg.battery_remaining >= 0:
+                    self.battery_fraction = min(1.0, msg.battery_remaining / 100.0)
+            case BatteryStatus():
+                if msg.battery_remaining >= 0:
+                    self.battery_fraction = min(1.0, msg.battery_remaining / 100.0)
+            case EkfStatus():
+                self.ekf_flags = msg.flags
+            case Attitude():
+                if math.isfinite(msg.yaw_rad):
+                    self.yaw_rad = math.remainder(msg.yaw_rad, math.tau)
+            case LocalPosition():
+                position = (msg.x_m, msg.y_m, msg.z_m)
+                velocity = (msg.vx_m_s, msg.vy_m_s, msg.vz_m_s)
+                if all(math.isfinite(v) for v in (*position, *velocity)):
+                    self.local_ned_m = position
+                    self.velocity_ned_m_s = velocity
+            case GlobalPosition():
+                self.relative_alt_m = msg.relative_alt_mm / 1000.0
+                self.global_time_s = now
+                self.global_home_amsl_m = (msg.alt_mm - msg.relative_alt_mm) / 1000.0
+                if not self._home_from_home_position:
+                    self.home_amsl_m = self.global_home_amsl_m
+            case HomePosition():
+                self.home_amsl_m = msg.altitude_mm / 1000.0
+                self._home_from_home_position = True
+                home = (msg.x_m, msg.y_m, msg.z_m)
+                if all(math.isfinite(v) for v in home):
+                    self.home_local_ned_m = home
+            case ExtendedSysState():
+                self.landed_state = msg.landed_state or None
+            case PositionTarget():
+                velocity = (msg.vx_m_s, msg.vy_m_s, msg.vz_m_s)
+                if all(math.isfinite(v) for v in velocity):
+                    self.echo = PositionTargetEcho(
+                        now, msg.frame, msg.type_mask, velocity
+                    )
+            case _:
+                return False
         return self._flags() != before
 
     def forget_readiness(self) -> None:
