@@ -167,6 +167,8 @@ class MavlinkLink(LinkEngine):
         tlog: where to log every frame sent and received, or ``None``.
     """
 
+    FLIPS_BY_RC = True
+
     def __init__(
         self,
         settings: VehicleLinkSettings,
@@ -186,8 +188,6 @@ class MavlinkLink(LinkEngine):
         self._rc_task: asyncio.Task[None] | None = None
         self._rc_roll = RC_MID_US
         self._rc_active = False
-
-    FLIPS_BY_RC = True
 
     # -- LinkEngine hooks --------------------------------------------------------
 

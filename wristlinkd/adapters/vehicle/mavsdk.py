@@ -128,6 +128,8 @@ class MavsdkLink(LinkEngine):
         ValueError: for ArduPilot, or with a signing key.
     """
 
+    LANDS_BY_ACTION = True
+
     def __init__(
         self,
         settings: VehicleLinkSettings,
@@ -162,8 +164,6 @@ class MavsdkLink(LinkEngine):
         # retransmitting a command even after we stop waiting for it, so a new
         # command waits for these first: a late "hold" must not follow "land".
         self._inflight: set[asyncio.Future[Any]] = set()
-
-    LANDS_BY_ACTION = True
 
     # -- LinkEngine hooks --------------------------------------------------------
 
