@@ -46,7 +46,7 @@ from typing import Any
 
 import mavsdk
 from mavsdk import ComponentType, Configuration, Mavsdk
-from mavsdk.plugins.action import Action, ActionResult
+from mavsdk.plugins.action import Action as MavsdkAction, ActionResult
 from mavsdk.plugins.mavlink_direct import (
     MavlinkDirect,
     MavlinkDirectError,
@@ -55,8 +55,7 @@ from mavsdk.plugins.mavlink_direct import (
 )
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
-from wristlinkd.adapters.vehicle.autopilots import PX4_AUTO_LOITER
-from wristlinkd.adapters.vehicle.base import Autopilot, Clock, VehicleLinkSettings
+from wristlinkd.adapters.vehicle.base import Autopilot, VehicleLinkSettings
 from wristlinkd.adapters.vehicle.engine import (
     COMPONENT_ID,
     RESULT_ACCEPTED,
@@ -67,6 +66,8 @@ from wristlinkd.adapters.vehicle.engine import (
     StepFailed,
 )
 from wristlinkd.adapters.vehicle.tlog import TlogWriter
+from wristlinkd.core.clock import Clock
+from wristlinkd.operations.intents import Action, SendCommand
 
 __all__ = ["MavsdkLink"]
 
@@ -85,6 +86,11 @@ _ACTION_WORDS = {
     ActionResult.TIMEOUT: "no COMMAND_ACK (timed out)",
     ActionResult.UNSUPPORTED: "unsupported",
     ActionResult.FAILED: "failed",
+}
+_ACTION_CALLS = {
+    Action.ARM: "arm_async",
+    Action.LAND: "land_async",
+    Action.HOLD: "hold_async",
 }
 _logging_routed = False
 
@@ -121,6 +127,8 @@ class MavsdkLink(LinkEngine):
     Raises:
         ValueError: for ArduPilot, or with a signing key.
     """
+
+    LANDS_BY_ACTION = True
 
     def __init__(
         self,
@@ -193,11 +201,6 @@ class MavsdkLink(LinkEngine):
         if sdk is not None:
             sdk.destroy()
 
-    def _link_lost(self) -> None:
-        for future in self._pending:
-            if not future.done():
-                future.set_exception(StepFailed("vehicle link lost"))
-
     def _send_setpoint(
         self,
         time_boot_ms: int,
@@ -265,22 +268,14 @@ class MavsdkLink(LinkEngine):
             words = RESULTS.get(code, f"result {code}")
             raise StepFailed(f"{name}: {words}{self._said_since(since)}")
 
-    async def _arm(self) -> None:
-        if self._tracker.armed:
+    async def _send_command(self, intent: SendCommand) -> None:
+        # Arm, land and hold go through MAVSDK's Action plugin, the rest as
+        # COMMAND_LONGs through MavlinkDirect.
+        if intent.action is None:
+            await self._command(intent.name, intent.command, intent.params)
             return
-        seen = self._heartbeats
-        await self._action_call("arm", "arm_async")
-        await self._confirm_armed(seen)
-
-    async def _land_mode(self) -> None:
-        await self._action_call("land", "land_async")
-
-    async def _loiter_mode(self) -> None:
-        if self._tracker.custom_mode == PX4_AUTO_LOITER.custom_mode:
-            return
-        seen = self._heartbeats
-        await self._action_call("hold", "hold_async")
-        await self._confirm_mode(PX4_AUTO_LOITER, seen)
+        name = intent.action.value
+        await self._action_call(name, _ACTION_CALLS[intent.action])
 
     # -- MAVSDK plumbing ---------------------------------------------------------
 
@@ -302,7 +297,7 @@ class MavsdkLink(LinkEngine):
         else:
             return
         self._system = system
-        self._action = Action(system)
+        self._action = MavsdkAction(system)
         self._direct = MavlinkDirect(system)
         assert self._discovered is not None
         self._discovered.set()
@@ -380,8 +375,6 @@ class MavsdkLink(LinkEngine):
         try:
             async with asyncio.timeout(deadline):
                 args = await asyncio.shield(future)
-        except StepFailed as e:
-            raise StepFailed(f"{name}: {e}") from None
         except TimeoutError:
             raise StepFailed(
                 f"{name}: MAVSDK gave no result in {deadline:.1f} s"
