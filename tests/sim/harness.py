@@ -10,10 +10,10 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from wristlinkd.sim import (
+    Autopilot,
     AutopilotSettings,
     EmulatedArduCopter,
     EmulatedAutopilot,
-    Flavour,
     make_autopilot,
     make_vehicle,
 )
@@ -51,7 +51,7 @@ class Rig:
     @classmethod
     def make(
         cls,
-        flavour: Flavour,
+        flavour: Autopilot,
         *,
         ready_delay_s: float = 1.0,
         boot_delay_s: float = 0.0,
@@ -191,7 +191,7 @@ class Rig:
 
 def arducopter_hovering(height_m: float = 5.0, **kw: Any) -> Rig:
     """Return an ArduCopter in GUIDED, armed, hovering still at ``height_m``."""
-    rig = Rig.make(Flavour.ARDUPILOT, **kw)
+    rig = Rig.make(Autopilot.ARDUPILOT, **kw)
     rig.run(1.0)
     assert rig.set_mode(1, 4) == M.MAV_RESULT_ACCEPTED  # GUIDED
     assert rig.arm() == M.MAV_RESULT_ACCEPTED
@@ -204,7 +204,7 @@ def arducopter_hovering(height_m: float = 5.0, **kw: Any) -> Rig:
 
 def px4_offboard_hovering(height_m: float = 4.0, **kw: Any) -> Rig:
     """Return a PX4 in OFFBOARD, armed, hovering at about ``height_m``."""
-    rig = Rig.make(Flavour.PX4, **kw)
+    rig = Rig.make(Autopilot.PX4, **kw)
     rig.run(1.0)
     rig.run(1.5, rig.streaming())
     assert rig.set_mode(1, 6) == M.MAV_RESULT_ACCEPTED  # OFFBOARD

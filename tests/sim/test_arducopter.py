@@ -8,10 +8,10 @@ import pytest
 
 from tests.sim.harness import M, Rig, arducopter_hovering as hovering
 from wristlinkd.sim import (
+    Autopilot,
     AutopilotSettings,
     CopterMode,
     EmulatedArduCopter,
-    Flavour,
     make_autopilot,
     make_vehicle,
 )
@@ -25,7 +25,7 @@ MID = 1500
 
 def copter(**kw: float) -> Rig:
     """Return a booted ArduCopter whose EKF is ready after 1 s (by default)."""
-    return Rig.make(Flavour.ARDUPILOT, **kw)  # type: ignore[arg-type]
+    return Rig.make(Autopilot.ARDUPILOT, **kw)  # type: ignore[arg-type]
 
 
 def test_heartbeat_carries_arducopter_identity_and_mode() -> None:
@@ -51,8 +51,8 @@ def test_heartbeat_carries_arducopter_identity_and_mode() -> None:
 
 def test_silent_until_booted_then_says_hello() -> None:
     """Nothing is sent before the boot delay; then a banner and heartbeats."""
-    settings = AutopilotSettings(Flavour.ARDUPILOT)
-    ap = make_autopilot(settings, make_vehicle(Flavour.ARDUPILOT), 0.0)
+    settings = AutopilotSettings(Autopilot.ARDUPILOT)
+    ap = make_autopilot(settings, make_vehicle(Autopilot.ARDUPILOT), 0.0)
     assert ap.boot_delay_s == EmulatedArduCopter.BOOT_DELAY_S
     assert ap.ready_delay_s == 42.0  # the measured 41-44 s
     ap.advance(1.4)

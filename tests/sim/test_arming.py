@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import pytest
 
 from tests.sim.harness import M, Rig
-from wristlinkd.sim import Flavour
+from wristlinkd.sim import Autopilot
 
 ARM = M.MAV_CMD_COMPONENT_ARM_DISARM
 ACCEPTED = M.MAV_RESULT_ACCEPTED
@@ -27,7 +27,7 @@ UNSUPPORTED = M.MAV_RESULT_UNSUPPORTED
 class Firmware:
     """What one firmware answers (literal values from its source and SITL)."""
 
-    flavour: Flavour
+    flavour: Autopilot
     refused: int
     not_ready_text: str
     force_arm: float
@@ -35,14 +35,14 @@ class Firmware:
 
 
 ARDUCOPTER = Firmware(
-    Flavour.ARDUPILOT,
+    Autopilot.ARDUPILOT,
     M.MAV_RESULT_FAILED,
     "Arm: Need Position Estimate",
     2989.0,
     None,
 )
 PX4 = Firmware(
-    Flavour.PX4,
+    Autopilot.PX4,
     M.MAV_RESULT_TEMPORARILY_REJECTED,
     "Arming denied: resolve system health failures",
     21196.0,
@@ -60,7 +60,7 @@ def flying(fw: Firmware) -> Rig:
     """Return the firmware armed and in the air after its own take-off."""
     rig = Rig.make(fw.flavour)
     rig.run(1.0)
-    if fw.flavour is Flavour.ARDUPILOT:
+    if fw.flavour is Autopilot.ARDUPILOT:
         assert rig.set_mode(1, 4) == ACCEPTED  # GUIDED
         assert rig.command(ARM, 1) == ACCEPTED
         assert rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0) == ACCEPTED

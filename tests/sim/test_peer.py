@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from tests.conftest import TICK_S, WAIT_S
 from wristlinkd.core.endpoints import HostPort, parse_endpoint
-from wristlinkd.sim import Flavour
+from wristlinkd.sim import Autopilot
 from wristlinkd.sim.peer import Faults, SimClock, SimOptions, SimPeer
 
 M = mavlink
@@ -119,7 +119,7 @@ class Running:
 async def running(**kw: Any) -> AsyncIterator[Running]:
     """Run a peer (PX4 on udpin, control on, booted fast) for the block."""
     options = SimOptions(
-        autopilot=kw.pop("autopilot", Flavour.PX4),
+        autopilot=kw.pop("autopilot", Autopilot.PX4),
         endpoint=parse_endpoint(kw.pop("url", "udpin://127.0.0.1:0")),
         control=HostPort("127.0.0.1", 0),
         ready_delay_s=kw.pop("ready_delay_s", 0.2),
@@ -315,7 +315,7 @@ async def test_signing_rejects_unsigned_input_and_signs_output() -> None:
 
 async def test_arducopter_on_tcpin_boots_when_the_first_client_connects() -> None:
     """ArduPilot's serial0 waits for a TCP client before booting, as SITL does."""
-    async with running(autopilot=Flavour.ARDUPILOT, url="tcpin://127.0.0.1:0") as run:
+    async with running(autopilot=Autopilot.ARDUPILOT, url="tcpin://127.0.0.1:0") as run:
         assert not booted(run)
         assert "waiting" in run.peer.status_line()
         reader, writer = await asyncio.open_connection("127.0.0.1", run.port)
@@ -396,7 +396,7 @@ def test_options_are_validated() -> None:
         {"system_id": 0},
     ):
         with pytest.raises(ValueError, match=r"speedup|key|system_id"):
-            SimOptions(Flavour.PX4, ep, **bad)
+            SimOptions(Autopilot.PX4, ep, **bad)
     faults = Faults()
     faults.set_drop(0.5, "in")
     assert (faults.drop_in, faults.drop_out) == (0.5, 0.0)

@@ -8,7 +8,7 @@ import struct
 import pytest
 
 from tests.sim.harness import M, Rig, px4_offboard_hovering as offboard_hover
-from wristlinkd.sim import EmulatedPx4, Flavour, Px4Mode
+from wristlinkd.sim import Autopilot, EmulatedPx4, Px4Mode
 
 ACCEPTED = M.MAV_RESULT_ACCEPTED
 REJECTED = M.MAV_RESULT_TEMPORARILY_REJECTED
@@ -22,7 +22,7 @@ NAN = float("nan")
 
 def px4(**kw: float) -> Rig:
     """Return a booted PX4 whose pre-arm check passes after 1 s (by default)."""
-    return Rig.make(Flavour.PX4, **kw)  # type: ignore[arg-type]
+    return Rig.make(Autopilot.PX4, **kw)  # type: ignore[arg-type]
 
 
 def taken_off(**kw: float) -> Rig:
@@ -49,7 +49,7 @@ def test_custom_mode_values_match_the_measured_ones() -> None:
 
 def test_heartbeat_is_px4_in_auto_loiter() -> None:
     """HEARTBEAT: type 2, autopilot 12, AUTO.LOITER, about 1.35 s after power-on."""
-    rig = Rig.make(Flavour.PX4, boot_delay_s=1.35)
+    rig = Rig.make(Autopilot.PX4, boot_delay_s=1.35)
     rig.run(0.1)
     hb = rig.last("HEARTBEAT")
     assert (hb.type, hb.autopilot, hb.custom_mode) == (2, 12, LOITER)

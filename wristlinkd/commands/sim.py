@@ -161,8 +161,8 @@ def run(args: argparse.Namespace) -> int:
     from wristlinkd.adapters.vehicle.transport import TransportUnavailable
     from wristlinkd.core.endpoints import parse_endpoint, parse_host_port
     from wristlinkd.sim import (
+        Autopilot,
         AutopilotSettings,
-        Flavour,
         make_autopilot,
         make_vehicle,
     )
@@ -173,7 +173,7 @@ def run(args: argparse.Namespace) -> int:
         level=logging.DEBUG if args.verbose else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
     )
-    flavour = Flavour(args.autopilot)
+    flavour = Autopilot(args.autopilot)
     try:
         endpoint = parse_endpoint(args.mavlink or DEFAULT_ENDPOINTS[flavour])
         control = (

@@ -14,29 +14,29 @@ from __future__ import annotations
 from typing import Any
 
 from wristlinkd.sim.arducopter import CopterMode, EmulatedArduCopter
-from wristlinkd.sim.emulator import AutopilotSettings, EmulatedAutopilot, Flavour
+from wristlinkd.sim.emulator import Autopilot, AutopilotSettings, EmulatedAutopilot
 from wristlinkd.sim.physics import ARDUCOPTER_DYNAMICS, PX4_DYNAMICS, Quadrotor
 from wristlinkd.sim.px4 import EmulatedPx4, Px4Mode
 
 __all__ = [
+    "Autopilot",
     "AutopilotSettings",
     "CopterMode",
     "EmulatedArduCopter",
     "EmulatedAutopilot",
     "EmulatedPx4",
-    "Flavour",
     "Px4Mode",
     "make_autopilot",
     "make_vehicle",
 ]
 
 
-def make_vehicle(flavour: Flavour, **kwargs: Any) -> Quadrotor:
+def make_vehicle(flavour: Autopilot, **kwargs: Any) -> Quadrotor:
     """Return a :class:`Quadrotor` with the flavour's dynamics.
 
     Keyword arguments go to :class:`Quadrotor` (``battery``, ``environment``).
     """
-    dynamics = ARDUCOPTER_DYNAMICS if flavour is Flavour.ARDUPILOT else PX4_DYNAMICS
+    dynamics = ARDUCOPTER_DYNAMICS if flavour is Autopilot.ARDUPILOT else PX4_DYNAMICS
     return Quadrotor(dynamics, **kwargs)
 
 
@@ -45,6 +45,6 @@ def make_autopilot(
 ) -> EmulatedAutopilot:
     """Return the flavour's emulated autopilot, powered on at ``now``."""
     cls: type[EmulatedAutopilot] = (
-        EmulatedArduCopter if settings.flavour is Flavour.ARDUPILOT else EmulatedPx4
+        EmulatedArduCopter if settings.flavour is Autopilot.ARDUPILOT else EmulatedPx4
     )
     return cls(settings, vehicle, now)

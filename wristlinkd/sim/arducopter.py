@@ -39,9 +39,9 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from wristlinkd.sim.emulator import (
+    Autopilot,
     AutopilotSettings,
     EmulatedAutopilot,
-    Flavour,
     rotate,
 )
 from wristlinkd.sim.physics import (
@@ -167,7 +167,7 @@ _EKF_USING_GPS = 0x33F
 class EmulatedArduCopter(EmulatedAutopilot):
     """ArduCopter 4.7 as the SITL behaves (FIRMWARE-NOTES.md)."""
 
-    FLAVOUR = Flavour.ARDUPILOT
+    FLAVOUR = Autopilot.ARDUPILOT
     BOOT_DELAY_S = 1.5
     READY_DELAY_S = 42.0
     HOME = (-35.363261, 149.165230, 584.0)  # SITL's CMAC

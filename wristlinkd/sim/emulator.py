@@ -33,11 +33,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from enum import StrEnum
 from typing import Any, ClassVar
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from wristlinkd.operations.modes import Autopilot
 from wristlinkd.sim import telemetry
 from wristlinkd.sim.params import Parameters
 from wristlinkd.sim.physics import (
@@ -63,23 +63,16 @@ from wristlinkd.sim.wire import (
 
 __all__ = [
     "POSITION_GAIN_PER_S",
+    "Autopilot",
     "AutopilotSettings",
     "Command",
     "EmulatedAutopilot",
-    "Flavour",
     "rotate",
 ]
 
 POSITION_GAIN_PER_S = 0.8
 _YAW_GAIN_PER_S = 2.0
 _PHYSICS_DT_S = 0.01
-
-
-class Flavour(StrEnum):
-    """Which flight stack the simulator impersonates."""
-
-    ARDUPILOT = "ardupilot"
-    PX4 = "px4"
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,7 +92,7 @@ class AutopilotSettings:
         params: parameter overrides by name (``GUID_TIMEOUT``...).
     """
 
-    flavour: Flavour
+    flavour: Autopilot
     system_id: int = 1
     boot_delay_s: float | None = None
     ready_delay_s: float | None = None
@@ -120,7 +113,7 @@ class Command:
 class EmulatedAutopilot:
     """The behaviour both flavours share; subclasses fill in the firmware."""
 
-    FLAVOUR: ClassVar[Flavour]
+    FLAVOUR: ClassVar[Autopilot]
     BOOT_DELAY_S: ClassVar[float]
     READY_DELAY_S: ClassVar[float]
     HOME: ClassVar[tuple[float, float, float]]

@@ -46,7 +46,7 @@ from wristlinkd.adapters.vehicle.transport import ByteTransport, open_transport
 from wristlinkd.core.clock import Clock
 from wristlinkd.core.endpoints import Endpoint, HostPort, Scheme
 from wristlinkd.sim import make_autopilot, make_vehicle
-from wristlinkd.sim.emulator import AutopilotSettings, EmulatedAutopilot, Flavour
+from wristlinkd.sim.emulator import Autopilot, AutopilotSettings, EmulatedAutopilot
 from wristlinkd.sim.physics import Environment
 
 __all__ = [
@@ -63,8 +63,8 @@ log = logging.getLogger(__name__)
 
 #: Where the real SITLs talk by default (FIRMWARE-NOTES.md, "Ports").
 DEFAULT_ENDPOINTS = {
-    Flavour.ARDUPILOT: "tcpin://127.0.0.1:5760",
-    Flavour.PX4: "udpout://127.0.0.1:14540",
+    Autopilot.ARDUPILOT: "tcpin://127.0.0.1:5760",
+    Autopilot.PX4: "udpout://127.0.0.1:14540",
 }
 
 #: MAVLink 2 signing timestamps count 10 us since 2015-01-01 UTC.
@@ -163,7 +163,7 @@ class SimOptions:
         tick_s: wall seconds between simulation ticks.
     """
 
-    autopilot: Flavour
+    autopilot: Autopilot
     endpoint: Endpoint
     speedup: float = 1.0
     seed: int = 0
@@ -215,7 +215,7 @@ class SimPeer:
         self._pending: set[asyncio.TimerHandle] = set()
         self._restart: asyncio.Task[None] | None = None
         self._boot_on_connect = (
-            options.autopilot is Flavour.ARDUPILOT
+            options.autopilot is Autopilot.ARDUPILOT
             and options.endpoint.scheme is Scheme.TCPIN
         )
         self.counters = {

@@ -32,9 +32,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from wristlinkd.sim.emulator import (
     POSITION_GAIN_PER_S,
+    Autopilot,
     AutopilotSettings,
     EmulatedAutopilot,
-    Flavour,
     rotate,
 )
 from wristlinkd.sim.physics import (
@@ -132,7 +132,7 @@ class _Setpoint:
 class EmulatedPx4(EmulatedAutopilot):
     """PX4 1.14 with the SIH quadrotor (FIRMWARE-NOTES.md)."""
 
-    FLAVOUR = Flavour.PX4
+    FLAVOUR = Autopilot.PX4
     BOOT_DELAY_S = 1.35
     READY_DELAY_S = 8.0
     HOME = (47.397742, 8.545594, 488.0)  # PX4's default (Zurich)
