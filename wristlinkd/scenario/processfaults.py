@@ -201,17 +201,29 @@ class FlipStopResult:
 
 
 async def stop_mid_flip(
-    rig: Rig, pilot: ScriptedPilot, *, after_s: float = 0.2
+    rig: Rig, pilot: ScriptedPilot, *, after_s: float = 0.1
 ) -> FlipStopResult:
-    """Flip left, SIGTERM ``after_s`` into it; follow the vehicle until it lands.
+    """Flip left, SIGTERM ``after_s`` into the roll; follow the vehicle until it lands.
 
-    The rig needs ``flips_enabled`` and a take-off height above
-    ``flip_min_height_m`` (:data:`FLIP_SECTIONS`).
+    "Into the roll" is from the moment the simulator is in FLIP: the flip
+    first waits for a heartbeat showing ALT_HOLD, so a fixed delay after the
+    machine's state change lands before or in the roll depending on the
+    heartbeat's phase. The rig needs ``flips_enabled`` and a take-off height
+    above ``flip_min_height_m`` (:data:`FLIP_SECTIONS`).
+
+    Raises:
+        TimeoutError: if the vehicle is not in FLIP within 5 s of the gesture.
     """
     d = rig.process
     result = FlipStopResult()
     await to_teleoperation(pilot, rig.status)
     await pilot.command("left", lambda p: p.state == "left_flip", "Left -> flip")
+    for _ in range(250):  # 5 s of polls
+        if (await rig.sim_status())["mode"] == "FLIP":
+            break
+        await asyncio.sleep(0.02)
+    else:
+        raise TimeoutError("the vehicle was not in FLIP 5 s after Left")
     await asyncio.sleep(after_s)
     t0 = time.time()
     track: list[VehicleSample] = [_sample(0.0, await rig.sim_status())]
