@@ -11,6 +11,7 @@ from typing import Any
 import pytest
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidStatus
+from websockets.frames import Frame, Opcode
 
 from tests.adapters.watchlink import (
     TICK_S,
@@ -516,3 +517,95 @@ def second_peer(rig: Rig, watch_id: str) -> str:
     """Return the peer id of the connected watch ``watch_id``."""
     status = rig.registry.status()
     return next(p.peer for p in status.peers if p.watch_id == watch_id)
+
+
+def _frame(
+    payload: bytes | str, opcode: Opcode = Opcode.TEXT, fin: bool = True
+) -> bytes:
+    """One client frame as it goes on the wire (masked, as RFC 6455 requires)."""
+    data = payload.encode() if isinstance(payload, str) else payload
+    return Frame(opcode, data, fin).serialize(mask=True, extensions=[])
+
+
+async def _pilot(rig: Rig, ws: ClientConnection) -> None:
+    await _hello(ws)
+    await next_control(rig.inbox)
+
+
+async def test_whole_frames_in_one_segment_are_read_from_the_bytes_in_order(
+    rig: Rig,
+) -> None:
+    """Several whole frames in one write: each taken in order, straight from the
+    bytes; a ping behind them is still answered by websockets."""
+    async with rig.connect() as ws:
+        await _pilot(rig, ws)
+        ws.transport.write(b"".join(_frame(_imu(s, 10.0 * s)) for s in range(1, 6)))
+        got = [
+            (await next_samples(rig.inbox)).samples[0].watch_time_ms for _ in "abcde"
+        ]
+        assert got == [10.0, 20.0, 30.0, 40.0, 50.0]
+        binary = encode_binary_imu([still(60.0)], seq=6)
+        ws.transport.write(_frame(binary, Opcode.BINARY) + _frame(b"", Opcode.PING))
+        assert (await next_samples(rig.inbox)).samples[0].watch_time_ms == 60.0
+        async with asyncio.timeout(50 * TICK_S):
+            await (await ws.ping())
+        assert rig.server.frames_read == 6
+        assert rig.server.frames_taken == 6
+
+
+async def test_split_fragmented_and_long_frames_go_through_websockets(
+    rig: Rig,
+) -> None:
+    """A frame split over two writes, a fragmented message and a frame with a
+    16-bit length all arrive, in order, whichever path took them."""
+    async with rig.connect() as ws:
+        await _pilot(rig, ws)
+        first = _frame(_imu(1, 10.0))
+        ws.transport.write(first[:9])
+        await asyncio.sleep(5 * TICK_S)  # the parser now waits mid-frame
+        second = _imu(2, 20.0)
+        ws.transport.write(
+            first[9:]
+            + _frame(second[:10], fin=False)
+            + _frame(second[10:], Opcode.CONT)
+            + _frame(_imu(3, 30.0))
+        )
+        got = [(await next_samples(rig.inbox)).samples[0].watch_time_ms for _ in "abc"]
+        assert got == [10.0, 20.0, 30.0]
+        assert rig.server.frames_read == 0  # the parser was mid-frame: websockets
+        ws.transport.write(_frame(_imu(4, 40.0) + " " * 200))  # a 16-bit length
+        assert (await next_samples(rig.inbox)).samples[0].watch_time_ms == 40.0
+        assert rig.server.frames_read == 1
+        assert rig.registry.status().samples_accepted == 4
+
+
+@pytest.mark.parametrize(
+    ("bad", "code"),
+    [
+        (lambda: bytes([0xC1]) + _frame(_imu(2, 20.0))[1:], 1002),  # RSV1 set
+        (  # unmasked: a client must mask
+            lambda: Frame(Opcode.TEXT, _imu(2, 20.0).encode()).serialize(
+                mask=False, extensions=[]
+            ),
+            1002,
+        ),
+        (lambda: _frame(b"{\xff\xfe}"), 1007),  # text that is not UTF-8
+        (lambda: _frame(b"x" * 70000, Opcode.BINARY), 1009),  # over the hard cap
+    ],
+    ids=["reserved-bit", "unmasked", "bad-utf8", "too-big"],
+)
+async def test_frames_the_bytes_path_does_not_vouch_for_are_refused_as_before(
+    bad: Any, code: int
+) -> None:
+    """The samples before a bad frame arrive; the bad one closes the connection
+    with websockets' own code; nothing behind it is taken."""
+    r = await _make(hard_max_bytes=65536)
+    try:
+        async with r.connect() as ws:
+            await _pilot(r, ws)
+            ws.transport.write(_frame(_imu(1, 10.0)) + bad() + _frame(_imu(3, 30.0)))
+            assert (await next_samples(r.inbox)).samples[0].watch_time_ms == 10.0
+            assert await _closed_code(ws) == code
+            assert r.registry.status().samples_accepted == 1
+    finally:
+        await r.server.close()

@@ -67,7 +67,13 @@ from websockets.datastructures import Headers
 from websockets.exceptions import ConnectionClosed
 from websockets.frames import Frame, Opcode
 from websockets.http11 import Request, Response
-from websockets.protocol import Event, State
+from websockets.protocol import Event, Protocol, State
+from websockets.streams import StreamReader
+
+try:  # websockets' C unmasking, as websockets.frames itself imports it
+    from websockets.speedups import apply_mask
+except ImportError:  # pragma: no cover - a build without its C extension
+    from websockets.utils import apply_mask
 
 from wristlinkd.adapters.pages import page_headers
 from wristlinkd.core.clock import Clock
@@ -129,9 +135,66 @@ class _WatchConnection(ServerConnection):
     message assembler: ``get_in_progress`` and ``frames`` are how it says a
     reader is waiting on an empty queue; tests/adapters/test_watch_ws.py
     notices if a websockets release changes that.)
+
+    Two ways in. :meth:`data_received` reads whole frames straight from the
+    bytes when websockets' parser stands between frames with nothing
+    buffered (the usual case: one TCP segment, one or a few whole frames):
+    a final, masked, unextended text or binary frame within the size limit
+    is unmasked (websockets' own ``apply_mask``) and offered; at the first
+    byte it does not vouch for (a control frame, a fragment, a reserved bit,
+    an unmasked or oversized frame, a partial frame, or a frame ``take``
+    leaves), the rest of the bytes go to websockets, which parses and
+    refuses exactly as it always did. Otherwise :meth:`process_event` offers
+    the frames websockets parsed.
     """
 
     take: Callable[[Frame], bool] | None = None
+    #: Frames read straight from the bytes and taken (the rest: websockets).
+    frames_read = 0
+
+    def data_received(self, data: bytes) -> None:
+        if self.take is not None and _between_frames(self.protocol):
+            data = self._take_frames(data)
+            if not data:
+                return
+        super().data_received(data)
+
+    def _take_frames(self, data: bytes) -> bytes:
+        """Offer the whole data frames at the start of ``data``; return the rest."""
+        take, protocol, assembler = self.take, self.protocol, self.recv_messages
+        assert take is not None
+        limit = protocol.max_message_size
+        end, i = len(data), 0
+        while i + 6 <= end:
+            head, size = data[i], data[i + 1] ^ 0x80  # the mask bit must be set
+            if head == 0x81:
+                opcode = Opcode.TEXT
+            elif head == 0x82:
+                opcode = Opcode.BINARY
+            else:
+                break  # not final, reserved bits, or a control frame
+            j = i + 2
+            if size == 126:
+                if i + 8 > end:
+                    break
+                size = int.from_bytes(data[j : j + 2], "big")
+                j += 2
+            elif size > 126:
+                break  # unmasked, or a 64-bit length
+            if (limit is not None and size > limit) or j + 4 + size > end:
+                break
+            if not (
+                protocol.state is State.OPEN
+                and assembler.get_in_progress
+                and not len(assembler.frames)
+            ):
+                break
+            payload = apply_mask(data[j + 4 : j + 4 + size], data[j : j + 4])
+            if not take(Frame(opcode, payload)):
+                break
+            self.frames_read += 1
+            i = j + 4 + size
+        return data[i:] if i else data
 
     def process_event(self, event: Event) -> None:
         take = self.take
@@ -147,6 +210,26 @@ class _WatchConnection(ServerConnection):
         ):
             return
         super().process_event(event)
+
+
+#: The code of websockets' ``StreamReader.at_eof``: where its parser waits
+#: between frames (tests/adapters/test_watch_ws.py notices a change).
+_AT_EOF = StreamReader.at_eof.__code__
+
+
+def _between_frames(protocol: Protocol) -> bool:
+    """Is websockets' parser waiting for a new frame, with nothing buffered?"""
+    if protocol.reader.buffer or protocol.current_size is not None:
+        return False
+    # The parser is a chain of generators (ServerProtocol.parse yields from
+    # Protocol.parse, which yields from at_eof or Frame.parse): the innermost.
+    waiting = protocol.parser
+    for _ in range(4):
+        inner = getattr(waiting, "gi_yieldfrom", None)
+        if inner is None:
+            break
+        waiting = inner
+    return getattr(waiting, "gi_code", None) is _AT_EOF
 
 
 async def _close(conn: ServerConnection, code: int, reason: str) -> None:
@@ -212,6 +295,11 @@ class WatchWebSocketServer:
         self.refused_banned = 0
         #: Frames accepted on arrival (the hot path), not through the session.
         self.frames_taken = 0
+
+    @property
+    def frames_read(self) -> int:
+        """Frames of the connected watches read straight from the bytes."""
+        return sum(getattr(p.conn, "frames_read", 0) for p in self._peers.values())
 
     @property
     def bound_port(self) -> int:
