@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from tests.support.runner import (
     AIR,
@@ -43,7 +44,12 @@ from wristlinkd.core.events import (
 from wristlinkd.core.haptics import CueKind
 from wristlinkd.core.machine import MachineSettings
 from wristlinkd.core.machine_types import State
-from wristlinkd.core.runner import Runner, RunnerSettings, SafetySettings
+from wristlinkd.core.runner import (
+    TICK_SLACK_S,
+    Runner,
+    RunnerSettings,
+    SafetySettings,
+)
 from wristlinkd.core.telemetry import VehicleTelemetry
 
 
@@ -173,16 +179,77 @@ def test_a_new_pilot_watch_restarts_the_gesture_stream() -> None:
 
 
 def test_tick_scheduling() -> None:
-    """Base rate 20 Hz; a fresh sample pulls the tick forward, at most 50 Hz."""
+    """Base rate 20 Hz; a fresh sample pulls the tick forward into the next
+    slot of 1 / 50 Hz, which it may take a millisecond early or late."""
     r = Runner(RunnerSettings())
     assert r.next_deadline() == -math.inf
     r.tick(10.0)
     assert r.next_deadline() == pytest.approx(10.05)
+    assert not r.tick_due(10.001)
     r.on_sample(frame(), 10.001)
-    assert r.next_deadline() == pytest.approx(10.02)  # 1 / 50 Hz after the tick
-    r.tick(10.02)
-    r.on_sample(frame(), 10.045)
-    assert r.next_deadline() == pytest.approx(10.045)
+    assert r.next_deadline() == pytest.approx(10.021)  # the slot + the slack
+    assert not r.tick_due(10.0189)
+    assert r.tick_due(10.0191)  # a sample waits: early by up to the slack
+    r.tick(10.0191)
+    assert r.next_deadline() == pytest.approx(10.0691)  # 20 Hz from the tick
+    r.on_sample(frame(), 10.025)
+    assert r.next_deadline() == pytest.approx(10.041)  # slots stay on the grid
+    r.tick(10.041)  # late: the timer's grace
+    r.on_sample(frame(), 10.07)
+    assert r.next_deadline() == pytest.approx(10.07)  # past the slot: now
+    assert r.tick_due(10.07)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    gaps=st.lists(
+        st.floats(min_value=0.0, max_value=0.06, allow_nan=False), max_size=120
+    ),
+    rate_hz=st.sampled_from([20.0, 30.0, 50.0]),
+)
+def test_ticks_keep_the_maximum_rate_and_every_sample_its_latency(
+    gaps: list[float], rate_hz: float
+) -> None:
+    """Driven as the daemon drives it (a tick at each arrival that makes one
+    due, and at each deadline before the next arrival): no more ticks over
+    any span than periods plus one, none closer than the period less the
+    slack, and every sample reflected within the period plus twice the slack."""
+    r = Runner(
+        RunnerSettings(
+            setpoint_rate_hz=min(20.0, rate_hz), max_setpoint_rate_hz=rate_hz
+        )
+    )
+    period, slack = 1.0 / rate_hz, TICK_SLACK_S
+    ticks: list[float] = []
+    waits: list[float] = []
+    unreflected: list[float] = []
+
+    def tick(now: float) -> None:
+        r.tick(now)
+        ticks.append(now)
+        waits.extend(now - t for t in unreflected)
+        unreflected.clear()
+
+    now = 0.0
+    tick(now)
+    for gap in gaps:
+        arrival = now + gap
+        while (deadline := r.next_deadline()) < arrival:
+            now = max(now, deadline)
+            tick(now)
+        now = arrival
+        r.on_sample(frame(), now)
+        unreflected.append(now)
+        if r.tick_due(now):
+            tick(now)
+    while unreflected:
+        now = max(now, r.next_deadline())
+        tick(now)
+    eps = 1e-9
+    for i in range(len(ticks)):
+        for j in range(i + 1, min(len(ticks), i + 6)):
+            assert ticks[j] - ticks[i] >= (j - i) * period - slack - eps
+    assert max(waits, default=0.0) <= period + 2 * slack + eps
 
 
 def flying_near_the_envelope(gesture: str, state: State, height_m: float) -> Pilot:

@@ -51,6 +51,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import math
 import os
 import re
 import shutil
@@ -86,6 +87,9 @@ SETPOINT_SLACK_MS = 2.0
 HAPTIC_GOAL_MS = 5.0
 #: The daemon's latency records are read this often (its rings hold minutes).
 _POLL_S = 10.0
+#: A setpoint written this soon after the newest sample it reflects ran on
+#: that sample's arrival (a tick of its own would wait for its timer).
+_ON_ARRIVAL_S = 0.001
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -159,13 +163,42 @@ model = "{model}"
 """
 
 
-async def idle_cpu_ms_per_s(daemon: DaemonProcess, seconds: float = 5.0) -> float:
-    """Return the daemon's CPU (ms per s) with no watch: its own background."""
+def proc_sleeps(pid: int) -> int:
+    """Return how often a process has gone to sleep (its voluntary context
+    switches, all threads): each is a wake-up later."""
+    total = 0
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        for line in (task / "status").read_text().splitlines():
+            if line.startswith("voluntary_ctxt_switches:"):
+                total += int(line.split()[1])
+    return total
+
+
+async def idle_cpu_ms_per_s(
+    daemon: DaemonProcess, seconds: float = 5.0
+) -> tuple[float, float]:
+    """Return the daemon's CPU (ms per s) and wake-ups per s with no watch:
+    its own background."""
     await asyncio.sleep(1.0)
     u0, s0, _ = proc_usage(daemon.pid)
+    w0 = proc_sleeps(daemon.pid)
     await asyncio.sleep(seconds)
     u1, s1, _ = proc_usage(daemon.pid)
-    return (u1 - u0 + s1 - s0) * 1000.0 / seconds
+    w1 = proc_sleeps(daemon.pid)
+    return (u1 - u0 + s1 - s0) * 1000.0 / seconds, (w1 - w0) / seconds
+
+
+def on_arrival_share(samples: list[tuple[float, float]], within_s: float) -> float:
+    """Return the share of setpoints written within ``within_s`` of the
+    newest sample they reflect: the ticks that ran on a sample's arrival,
+    not on a wake-up of their own."""
+    newest: dict[float, float] = {}
+    for arrived, written in samples:
+        newest[written] = max(arrived, newest.get(written, -math.inf))
+    if not newest:
+        return math.nan
+    near = sum(1 for written, arrived in newest.items() if written - arrived < within_s)
+    return near / len(newest)
 
 
 async def fly_to_teleoperation(daemon: DaemonProcess, pilot: ScriptedPilot) -> None:
@@ -246,7 +279,7 @@ async def _measure(args: argparse.Namespace, work: Path) -> dict[str, object]:
         )
         if args.profile is not None:
             py_spy()  # fail before the run, not after it
-        idle_ms_per_s = await idle_cpu_ms_per_s(daemon)
+        idle_ms_per_s, idle_wakeups_per_s = await idle_cpu_ms_per_s(daemon)
         motion = WatchMotion(np.random.default_rng(3), Person(), rate_hz=args.rate)
         url = f"ws://127.0.0.1:{daemon.ports['ws']}/v1/watch"
         period_s = 1.0 / args.max_setpoint_rate
@@ -263,6 +296,7 @@ async def _measure(args: argparse.Namespace, work: Path) -> dict[str, object]:
                     daemon.pid, args.profile / "daemon.pyspy.txt"
                 )
             u0, s0, _ = proc_usage(daemon.pid)
+            w0 = proc_sleeps(daemon.pid)
             t0 = time.monotonic()
             polled = t0
             async with (
@@ -290,6 +324,7 @@ async def _measure(args: argparse.Namespace, work: Path) -> dict[str, object]:
                 await pilot.still(0.2)  # the last ack's trip back
                 elapsed = time.monotonic() - t0
                 u1, s1, rss_mb = proc_usage(daemon.pid)
+                w1 = proc_sleeps(daemon.pid)
                 if profiler is not None:
                     await stop_profile(profiler)
                 after = (await daemon.get("/metrics")).decode()
@@ -357,6 +392,12 @@ async def _measure(args: argparse.Namespace, work: Path) -> dict[str, object]:
             "baseline_wakeup_us_uvloop": round(
                 wakeup.us_per_wakeup.get("uvloop", 0.0), 1
             ),
+            # Wake-ups (sleeps) per pilot sample, and the background's per s.
+            "wakeups_per_sample": round((w1 - w0) / max(samples, 1.0), 2),
+            "wakeups_idle_per_s": round(idle_wakeups_per_s, 1),
+            "setpoints_on_arrival_share": _ms(
+                on_arrival_share(records.samples, _ON_ARRIVAL_S)
+            ),
             "rss_mb": round(rss_mb, 1),
             "load_average_start": round(load_start, 2),
             "load_average_end": round(load_end, 2),
@@ -420,6 +461,11 @@ def render(figures: Mapping[str, object]) -> str:
         f"{f['cpu_idle_ms_per_s']} ms/s without a watch (user "
         f"{f['cpu_user_us_per_sample']}, system {f['cpu_system_us_per_sample']} "
         f"us per sample, background included), RSS {f['rss_mb']} MB"
+    )
+    lines.append(
+        f"  wake-ups   {f.get('wakeups_per_sample')} per sample (background "
+        f"{f.get('wakeups_idle_per_s')} per s); setpoints on a sample's arrival: "
+        f"{f.get('setpoints_on_arrival_share')} of them"
     )
     stages = f.get("stages_us_per_sample")
     if isinstance(stages, Mapping):

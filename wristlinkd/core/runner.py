@@ -4,13 +4,23 @@ The control task owns one :class:`Runner` and calls it with plain values:
 
 * :meth:`Runner.on_sample` for every valid watch sample (``now`` = arrival);
 * :meth:`Runner.on_event` for vehicle events and hold requests;
-* :meth:`Runner.tick` whenever :meth:`Runner.next_deadline` passes; every
-  tick returns exactly one :class:`StreamSetpoint`, recomputed from the state.
+* :meth:`Runner.tick` whenever :meth:`Runner.tick_due` says so (at the
+  latest when :meth:`Runner.next_deadline` passes); every tick returns
+  exactly one :class:`StreamSetpoint`, recomputed from the state.
 
 Safety policy (STYLE.md section 5, issue "Foundation"):
 
 1. Setpoints stream at no less than ``setpoint_rate_hz``; a fresh sample
-   brings the next tick forward, never above ``max_setpoint_rate_hz``.
+   brings the next tick forward, never above ``max_setpoint_rate_hz``: ticks
+   take slots of its period (a tick in a slot moves the next slot one period
+   on from the later of the slot and the tick), so over any span there are
+   at most as many ticks as periods, plus one. A sample's tick may run up
+   to a millisecond (:data:`TICK_SLACK_S`) before its slot opens, when the
+   sample arrives then, and its timer waits as long after it for a sample
+   to tick on: a watch streaming at or above the maximum rate has its ticks
+   fall on its samples' arrivals, rather than each tick costing the daemon
+   a wake-up of its own, with no two ticks closer than the period less the
+   slack, and no sample waiting longer than the period plus twice the slack.
 2. No fresh valid sample for ``watch_timeout_s`` -> hold (zero velocity and
    yaw rate) and an alarm cue; still lost after ``land_after_s`` -> land.
    Flying with no watch ever (adopted after a restart in flight) counts as
@@ -93,6 +103,9 @@ DEFAULT_GESTURE_MAP: tuple[tuple[str, Gesture], ...] = (
 
 #: Setpoint-rate ceiling: MAVLink offboard streams above 50 Hz gain nothing.
 HARD_MAX_SETPOINT_RATE_HZ = 50.0
+#: How far a sample's tick may fall before or after its slot (policy 1); at
+#: most a tenth of the maximum rate's period.
+TICK_SLACK_S = 0.001
 
 
 @dataclass(frozen=True, slots=True)
@@ -188,6 +201,9 @@ class Runner:
         self._lost_at = math.inf
         self._land_sent = False
         self._last_tick_at: float | None = None
+        #: When the maximum rate's next slot opens (policy 1).
+        self._slot_at = -math.inf
+        self._slack_s = min(TICK_SLACK_S, 0.1 / settings.max_setpoint_rate_hz)
         self._failsafe = False
         self._bad_input_hold = False
         self._engagements_seen = 0
@@ -294,6 +310,9 @@ class Runner:
         """Run one control tick; the last effect is always a StreamSetpoint."""
         dt = 0.0 if self._last_tick_at is None else max(0.0, now - self._last_tick_at)
         self._last_tick_at = now
+        self._slot_at = (
+            max(self._slot_at, now) + 1.0 / self.settings.max_setpoint_rate_hz
+        )
         self._sample_pending_at = None
         effects: list[Effect] = []
         setpoint = ZERO_SETPOINT
@@ -337,6 +356,16 @@ class Runner:
 
     # -- scheduling ----------------------------------------------------------
 
+    def tick_due(self, now: float) -> bool:
+        """Should the caller tick at ``now``?
+
+        At the deadline, or early when a fresh sample waits and the maximum
+        rate's slot opens within the slack (policy 1).
+        """
+        return now >= self.next_deadline() or (
+            self._sample_pending_at is not None and now >= self._slot_at - self._slack_s
+        )
+
     def next_deadline(self) -> float:
         """Return the monotonic time of the next tick the runner needs."""
         if self._last_tick_at is None:
@@ -344,10 +373,7 @@ class Runner:
         s = self.settings
         deadline = self._last_tick_at + 1.0 / s.setpoint_rate_hz
         if self._sample_pending_at is not None:
-            early = max(
-                self._last_tick_at + 1.0 / s.max_setpoint_rate_hz,
-                self._sample_pending_at,
-            )
+            early = max(self._slot_at + self._slack_s, self._sample_pending_at)
             deadline = min(deadline, early)
         seen = self._watch_seen_at
         if seen is not None and not self._watch_lost:

@@ -4,17 +4,19 @@ Other tasks reach it only through its
 :class:`~wristlinkd.core.inbox.Inbox`: samples in a bounded deque where the
 newest wins under load, vehicle events and hold requests in a queue that is
 never dropped (STYLE.md section 4). The loop steps as soon as
-something arrives, and at the runner's next deadline, whichever is first, so
+something arrives, and at the runner's next deadline, whichever is first,
+and ticks when the runner says a tick is due (:meth:`Runner.tick_due`), so
 a fresh sample brings the next setpoint forward (never above the maximum
-rate) and the watch-loss hold goes out exactly at its deadline.
+rate: on the sample's arrival when its slot is within the slack) and the
+watch-loss hold goes out exactly at its deadline.
 
 It is driven by event-loop callbacks, not by a task that wakes per input
 (that cost a task resumption, an ``asyncio.timeout`` and a future per watch
 sample): the inbox pokes it with one ``call_soon`` per burst of input, and
 one timer handle waits for the runner's deadline, re-armed only when the
-deadline moves earlier. :meth:`ControlLoop.run` owns both and is what the
-daemon's TaskGroup supervises: a step that raises (a bug) ends it with that
-exception.
+deadline moves by more than the timer's resolution. :meth:`ControlLoop.run`
+owns both and is what the daemon's TaskGroup supervises: a step that
+raises (a bug) ends it with that exception.
 
 Effects go out through two ports the daemon wires to the adapters; both must
 be non-blocking (they queue, the adapters send).
@@ -215,8 +217,11 @@ class ControlLoop:
             # than spin through zero-delay timers until the deadline.
             delay = max(delay, _MIN_REARM_S)
         if self._timer is not None:
-            if self._timer_at <= deadline:
-                return  # an earlier wake-up is armed; that step re-arms
+            if deadline - _MIN_REARM_S < self._timer_at <= deadline:
+                return  # armed for it (within the timer's resolution)
+            # Earlier or later than needed: a wake-up too early costs more
+            # than re-arming (a tick on a sample's arrival leaves the timer
+            # armed for that tick's grace behind it).
             self._timer.cancel()
         assert self._loop is not None
         self._timer_at = deadline
@@ -229,11 +234,9 @@ class ControlLoop:
             The runner's next deadline after the step.
         """
         self._drain(now)
-        deadline = self.runner.next_deadline()
-        if now >= deadline:
+        if self.runner.tick_due(now):
             self.tick(now)
-            deadline = self.runner.next_deadline()
-        return deadline
+        return self.runner.next_deadline()
 
     def tick(self, now: float) -> None:
         """Run one control tick now."""
