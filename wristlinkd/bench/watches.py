@@ -112,7 +112,7 @@ async def _one(
             sim.client_url, model, args.max_setpoint_rate, f"max_peers = {n + 1}"
         )
         daemon = await start_daemon(config, work)
-        idle_ms_per_s = await idle_cpu_ms_per_s(daemon)
+        idle_ms_per_s, _ = await idle_cpu_ms_per_s(daemon)
         url = f"ws://127.0.0.1:{daemon.ports['ws']}/v1/watch"
         motion = WatchMotion(np.random.default_rng(3), Person(), rate_hz=args.rate)
         stop = asyncio.Event()

@@ -29,8 +29,9 @@ samples, a paused watch) is replaced by the running nominal period, so one
 bad timestamp never spins the estimate; the nominal period follows the
 median-ish average of good steps.
 
-Hot path: the input vectors are preallocated ``float64`` arrays filled in
-place; only imufusion's own return values are allocated per sample.
+Hot path: the input vectors are preallocated ``float64`` arrays filled
+with scalars, imufusion's two results read back as lists: no numpy
+operation runs per sample.
 """
 
 from __future__ import annotations
@@ -199,11 +200,15 @@ class WatchFusion:
     def _ahrs_update(self, sample: ImuSample, dt: float) -> tuple[Euler, Vec3]:
         gyro = sample.gyro_rad_s
         assert gyro is not None
-        g, a = self._gyro_dps, self._acc_g
-        g[0], g[1], g[2] = gyro
-        g *= _RAD_TO_DEG
-        a[0], a[1], a[2] = sample.acc_m_s2
-        a /= GRAVITY_M_S2
+        # Scalars into the preallocated arrays, lists out: no numpy operation
+        # runs per sample (each costs microseconds with the caches cold).
+        k, acc, g, a = _RAD_TO_DEG, sample.acc_m_s2, self._gyro_dps, self._acc_g
+        g[0], g[1], g[2] = gyro[0] * k, gyro[1] * k, gyro[2] * k
+        a[0], a[1], a[2] = (
+            acc[0] / GRAVITY_M_S2,
+            acc[1] / GRAVITY_M_S2,
+            acc[2] / GRAVITY_M_S2,
+        )
         ahrs = self._ahrs
         ahrs.set_sample_period(dt)
         if sample.mag_ut is not None:
@@ -212,14 +217,10 @@ class WatchFusion:
             ahrs.update(g, a, m)
         else:
             ahrs.update_no_magnetometer(g, a)
-        q = ahrs.get_quaternion()
-        o = euler_from_quaternion((float(q[0]), float(q[1]), float(q[2]), float(q[3])))
-        lin = ahrs.get_linear_acceleration()
-        return o, (
-            float(lin[0]) * GRAVITY_M_S2,
-            float(lin[1]) * GRAVITY_M_S2,
-            float(lin[2]) * GRAVITY_M_S2,
-        )
+        w, x, y, z = ahrs.get_quaternion().tolist()
+        o = euler_from_quaternion((w, x, y, z))
+        lx, ly, lz = ahrs.get_linear_acceleration().tolist()
+        return o, (lx * GRAVITY_M_S2, ly * GRAVITY_M_S2, lz * GRAVITY_M_S2)
 
     def _tilt(self, sample: ImuSample, dt: float) -> tuple[Euler, Vec3]:
         acc = sample.acc_m_s2

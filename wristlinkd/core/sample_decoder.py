@@ -3,9 +3,13 @@
 :func:`~wristlinkd.core.protocol.decode_packet` validates every message with
 pydantic: a model object per message and per sample, then the samples
 rebuilt from them. A watch streaming 100 ``imu`` messages a second pays that
-each time. :func:`decode_samples_json` does the same checks on the parse of
-the C ``json`` module, for the two messages that carry samples (``imu`` and
-``batch``), and builds the samples directly.
+each time. :func:`decode_samples_json` does the same checks in one call of
+msgspec's C decoder (parsing and the schema's checks together, into structs
+with no per-field Python code), for the two messages that carry samples
+(``imu`` and ``batch``), and builds the samples from them. Run once per
+100 Hz sample the daemon is idle in between, so its caches are cold: there
+the json-module parse with checks in Python cost 92 us a message and this
+costs 14 us (``wristlinkd bench watch``, ``cold`` figures).
 
 It never decides a rejection: it returns ``(seq, samples)`` only for a
 message ``decode_packet`` accepts as an :class:`~wristlinkd.core.protocol.Imu`
@@ -17,13 +21,15 @@ checks are the schema's (watch-protocol.md section 4): no field unknown or
 missing, exact JSON types (a JSON integer is a number, ``true`` is not),
 finite numbers within their ranges, the sequence number a ``u32``; then the
 meaning checks of ``decode_packet`` itself (batch size, watch-time order,
-unit quaternions).
+unit quaternions), and the text must be UTF-8.
 """
 
 from __future__ import annotations
 
-import json
 import math
+from typing import Annotated
+
+import msgspec
 
 from wristlinkd.core.protocol import (
     DEFAULT_LIMITS,
@@ -39,93 +45,42 @@ from wristlinkd.core.signals import ImuSample
 
 __all__ = ["decode_samples_json"]
 
-_SAMPLE_KEYS = frozenset({"t_ms", "acc", "gyro", "lin", "quat", "mag"})
-_IMU_KEYS = _SAMPLE_KEYS | {"type", "seq"}
-_BATCH_KEYS = frozenset({"type", "seq", "samples"})
-_QUAT_BOUND = 1.1
-_loads = json.loads
+_Acc = Annotated[float, msgspec.Meta(ge=-MAX_ACC_M_S2, le=MAX_ACC_M_S2)]
+_Gyro = Annotated[float, msgspec.Meta(ge=-MAX_GYRO_RAD_S, le=MAX_GYRO_RAD_S)]
+_Mag = Annotated[float, msgspec.Meta(ge=-MAX_MAG_UT, le=MAX_MAG_UT)]
+_QuatPart = Annotated[float, msgspec.Meta(ge=-1.1, le=1.1)]
+_TimeMs = Annotated[float, msgspec.Meta(ge=0.0, le=MAX_T_MS)]
+_Seq = Annotated[int, msgspec.Meta(ge=0, le=MAX_SEQ)]
 
 
-class _Refused(Exception):
-    """Not a message this decoder vouches for: ask ``decode_packet``."""
+class _Sample(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    t_ms: _TimeMs
+    acc: tuple[_Acc, _Acc, _Acc]
+    gyro: tuple[_Gyro, _Gyro, _Gyro] | None = None
+    lin: tuple[_Acc, _Acc, _Acc] | None = None
+    quat: tuple[_QuatPart, _QuatPart, _QuatPart, _QuatPart] | None = None
+    mag: tuple[_Mag, _Mag, _Mag] | None = None
 
 
-def _number(value: object, bound: float) -> float:
-    """Return a JSON number within +-bound as a float (pydantic: int -> float)."""
-    if type(value) is float:
-        number = value
-    elif type(value) is int:  # not bool: type() is exact
-        number = float(value)
-    else:
-        raise _Refused
-    if not -bound <= number <= bound:  # NaN fails too
-        raise _Refused
-    return number
+class _Imu(_Sample, tag_field="type", tag="imu", kw_only=True):
+    seq: _Seq
 
 
-def _vector3(value: object, bound: float) -> tuple[float, float, float] | None:
-    if value is None:
-        return None
-    if type(value) is not list or len(value) != 3:
-        raise _Refused
-    return (
-        _number(value[0], bound),
-        _number(value[1], bound),
-        _number(value[2], bound),
-    )
+class _Batch(msgspec.Struct, forbid_unknown_fields=True, tag_field="type", tag="batch"):
+    seq: _Seq
+    samples: list[_Sample]
 
 
-def _sample(obj: dict[str, object]) -> ImuSample:
-    t_ms = _number(obj["t_ms"], MAX_T_MS)
-    acc = _vector3(obj["acc"], MAX_ACC_M_S2)
-    if t_ms < 0.0 or acc is None:  # acc is required, and not null
-        raise _Refused
-    quat = None
-    q = obj.get("quat")
+_decode = msgspec.json.Decoder(_Imu | _Batch).decode
+
+
+def _sample(s: _Sample) -> ImuSample:
+    q = s.quat
     if q is not None:
-        if type(q) is not list or len(q) != 4:
-            raise _Refused
-        w, x, y, z = (_number(part, _QUAT_BOUND) for part in q)
+        w, x, y, z = q
         if abs(math.sqrt(w * w + x * x + y * y + z * z) - 1.0) > QUAT_NORM_TOLERANCE:
-            raise _Refused
-        quat = (w, x, y, z)
-    return ImuSample(
-        t_ms,
-        acc,
-        _vector3(obj.get("gyro"), MAX_GYRO_RAD_S),
-        _vector3(obj.get("lin"), MAX_ACC_M_S2),
-        quat,
-        _vector3(obj.get("mag"), MAX_MAG_UT),
-    )
-
-
-def _samples(obj: dict[str, object], limits: DecodeLimits) -> tuple[ImuSample, ...]:
-    kind = obj.get("type")
-    if kind == "imu":
-        if not obj.keys() <= _IMU_KEYS or "t_ms" not in obj or "acc" not in obj:
-            raise _Refused
-        return (_sample(obj),)
-    if kind != "batch" or obj.keys() != _BATCH_KEYS:
-        raise _Refused
-    raw = obj["samples"]
-    if type(raw) is not list or not 0 < len(raw) <= limits.max_batch_samples:
-        raise _Refused
-    out = []
-    previous = -math.inf
-    for item in raw:
-        if (
-            type(item) is not dict
-            or not item.keys() <= _SAMPLE_KEYS
-            or "t_ms" not in item
-            or "acc" not in item
-        ):
-            raise _Refused
-        sample = _sample(item)
-        if not sample.watch_time_ms > previous:
-            raise _Refused
-        previous = sample.watch_time_ms
-        out.append(sample)
-    return tuple(out)
+            raise ValueError
+    return ImuSample(s.t_ms, s.acc, s.gyro, s.lin, q, s.mag)
 
 
 def decode_samples_json(
@@ -139,12 +94,22 @@ def decode_samples_json(
     if len(data) > limits.max_text_bytes or data[:1] != b"{":
         return None
     try:
-        # str, not bytes: json.loads would guess UTF-16 or UTF-32 from bytes.
-        # JSON text that begins with "{" is an object or no JSON at all.
-        obj: dict[str, object] = _loads(data.decode("utf-8"))
-        seq = obj.get("seq")
-        if type(seq) is not int or not 0 <= seq <= MAX_SEQ:
+        data.decode("utf-8")  # what the WebSocket layer refuses, refused here
+        message = _decode(data)
+        if type(message) is _Imu:
+            return message.seq, (_sample(message),)
+        assert type(message) is _Batch
+        raw = message.samples
+        if not 0 < len(raw) <= limits.max_batch_samples:
             return None
-        return seq, _samples(obj, limits)
-    except (_Refused, ValueError, RecursionError, OverflowError):
+        out = []
+        previous = -math.inf
+        for item in raw:
+            sample = _sample(item)
+            if not sample.watch_time_ms > previous:
+                return None
+            previous = sample.watch_time_ms
+            out.append(sample)
+        return message.seq, tuple(out)
+    except (msgspec.MsgspecError, ValueError):
         return None
