@@ -311,3 +311,51 @@ async def test_port_in_use_raises(inbox: Inbox) -> None:
             )
     finally:
         await first.close()
+
+
+@pytest.mark.parametrize("kind", ["tcpin", "tcpout"])
+async def test_a_receiver_that_raises_is_logged_and_the_stream_goes_on(
+    inbox: Inbox, kind: str, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Stream chunks are delivered on arrival; a receiver bug on one chunk is
+    logged, and the next chunk of the same connection still arrives."""
+
+    def on_data(chunk: bytes) -> None:
+        if chunk == b"boom":
+            raise RuntimeError("a receiver bug")
+        inbox.on_data(chunk)
+
+    async def accept(r: asyncio.StreamReader, w: asyncio.StreamWriter) -> None:
+        peers.append(w)
+
+    peers: list[asyncio.StreamWriter] = []
+    server = None
+    if kind == "tcpin":
+        t = await open_transport(
+            parse_endpoint("tcpin://127.0.0.1:0"), on_data, inbox.on_connection
+        )
+        assert t.local_port
+        _, writer = await asyncio.open_connection("127.0.0.1", t.local_port)
+    else:
+        server = await asyncio.start_server(accept, "127.0.0.1", 0)
+        port = server.sockets[0].getsockname()[1]
+        t = await open_transport(
+            parse_endpoint(f"tcpout://127.0.0.1:{port}"), on_data, inbox.on_connection
+        )
+        await inbox.until(lambda: bool(peers))
+        writer = peers[0]
+    try:
+        await inbox.until(lambda: inbox.states == [True])
+        writer.write(b"boom")
+        await writer.drain()
+        await asyncio.sleep(0.05)  # two writes, two segments: boom first
+        writer.write(b"after")
+        await inbox.until(lambda: bytes(inbox.data) == b"after")
+        assert "the MAVLink receiver failed on 4 bytes" in caplog.text
+        assert inbox.states == [True]  # the same connection
+        writer.close()
+    finally:
+        await t.close()
+        if server is not None:
+            server.close()
+            await server.wait_closed()

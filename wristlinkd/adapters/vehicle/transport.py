@@ -27,9 +27,9 @@ import logging
 import os
 import termios
 import tty
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Protocol, cast
+from typing import Protocol, SupportsIndex, cast
 
 from wristlinkd.core.endpoints import Endpoint, Scheme
 
@@ -192,6 +192,29 @@ class _Datagram(_Base, asyncio.DatagramProtocol):
         self._set_connected(False)
 
 
+class _DirectReader(asyncio.StreamReader):
+    """A stream reader that hands each chunk on as it arrives.
+
+    asyncio's own reader buffers a chunk and wakes the task awaiting
+    ``read``, which then delivers it: a task step per TCP segment, many a
+    second from an autopilot's telemetry. This one delivers in the
+    protocol's ``data_received``; the task awaiting :meth:`read` only
+    learns of the stream's end (or its error). A receiver that raises is a
+    bug: logged, and the stream goes on.
+    """
+
+    def __init__(self, deliver: OnData) -> None:
+        super().__init__()
+        self._direct = deliver
+
+    def feed_data(self, data: Iterable[SupportsIndex]) -> None:
+        chunk = bytes(data)
+        try:
+            self._direct(chunk)
+        except Exception:
+            log.exception("the MAVLink receiver failed on %d bytes", len(chunk))
+
+
 class _Stream(_Base):
     """tcpin and tcpout: one stream at a time."""
 
@@ -221,12 +244,14 @@ class _Stream(_Base):
     async def _pump(
         self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter
     ) -> None:
-        """Deliver everything one stream sends until it ends."""
+        """Deliver everything one stream sends until it ends (a
+        :class:`_DirectReader` delivers on arrival; :meth:`read` returns at
+        the end)."""
         self._writer = writer
         self._set_connected(True)
         try:
             while chunk := await reader.read(65536):
-                self._deliver(chunk)
+                self._deliver(chunk)  # (a reader that buffers: not ours)
         except (ConnectionError, OSError) as e:
             log.debug("stream ended: %s", e)
         finally:
@@ -247,7 +272,13 @@ class _TcpIn(_Stream):
         self._tasks: set[asyncio.Task[None]] = set()
 
     async def start(self, host: str, port: int) -> None:
-        self._server = await asyncio.start_server(self._client, host, port)
+        loop = asyncio.get_running_loop()
+
+        def protocol() -> asyncio.StreamReaderProtocol:
+            reader = _DirectReader(self._deliver)
+            return asyncio.StreamReaderProtocol(reader, self._client, loop=loop)
+
+        self._server = await loop.create_server(protocol, host, port)
 
     @property
     def local_port(self) -> int | None:
@@ -310,13 +341,23 @@ class _TcpOut(_Stream):
     async def _run(self, host: str, port: int) -> None:
         while not self._closing:
             try:
-                reader, writer = await asyncio.open_connection(host, port)
+                reader, writer = await self._connect(host, port)
             except OSError as e:
                 log.debug("tcpout %s:%s: %s; retrying", host, port, e)
             else:
                 await self._pump(reader, writer)
             if not self._closing:
                 await asyncio.sleep(self._retry_s)
+
+    async def _connect(
+        self, host: str, port: int
+    ) -> tuple[asyncio.StreamReader, asyncio.StreamWriter]:
+        """``asyncio.open_connection`` with a :class:`_DirectReader`."""
+        loop = asyncio.get_running_loop()
+        reader = _DirectReader(self._deliver)
+        protocol = asyncio.StreamReaderProtocol(reader, loop=loop)
+        transport, _ = await loop.create_connection(lambda: protocol, host, port)
+        return reader, asyncio.StreamWriter(transport, protocol, reader, loop)
 
     async def close(self) -> None:
         self._closing = True
@@ -447,6 +488,16 @@ class _Serial(_Base):
                 return
         finally:
             self._reopen_task = None
+
+    async def _connect(
+        self, host: str, port: int
+    ) -> tuple[asyncio.StreamReader, asyncio.StreamWriter]:
+        """``asyncio.open_connection`` with a :class:`_DirectReader`."""
+        loop = asyncio.get_running_loop()
+        reader = _DirectReader(self._deliver)
+        protocol = asyncio.StreamReaderProtocol(reader, loop=loop)
+        transport, _ = await loop.create_connection(lambda: protocol, host, port)
+        return reader, asyncio.StreamWriter(transport, protocol, reader, loop)
 
     async def close(self) -> None:
         self._closing = True
