@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -247,3 +248,20 @@ def test_recogniser_upsampling_reports_the_first_detection() -> None:
         rec.push(_frame(20.0 * k, v))
     d = rec.push(_frame(20.0 * 9 + 200.0, p[9]))
     assert d is not None
+
+
+def test_a_template_set_on_every_signal_scores_as_its_subset() -> None:
+    """With all twelve signals (the resampler's rows taken as they are) and
+    S* on roll and gx, the scores equal the roll + gx set's."""
+    p = np.sin(np.linspace(0, 2 * math.pi, 10))
+    every = _template_set(signals=tuple(Signal))
+    sstar = np.zeros_like(every.sstar)
+    sstar[:, [tuple(Signal).index(Signal.ROLL), tuple(Signal).index(Signal.GX)]] = True
+    full = TemplateRecogniser(dataclasses.replace(every, sstar=sstar))
+    subset = TemplateRecogniser(_template_set())
+    for k, v in enumerate(p):
+        a, b = full.push(_frame(20.0 * k, v)), subset.push(_frame(20.0 * k, v))
+        assert (a is None) == (b is None)
+    assert a is not None
+    assert a.label == "up"
+    assert full.scores() == pytest.approx(subset.scores())

@@ -363,6 +363,7 @@ class TemplateRecogniser:
         self.templates = templates
         all_signals = tuple(Signal)
         self._columns = np.array([all_signals.index(s) for s in templates.signals])
+        self._all_columns = tuple(templates.signals) == all_signals
         self._gyro = np.array([s in _GYRO for s in templates.signals])
         floor = np.array([STD_FLOOR[s] for s in templates.signals])
         latency = round(templates.latency_s * templates.rate_hz)
@@ -401,19 +402,19 @@ class TemplateRecogniser:
 
     def push(self, frame: SignalFrame) -> Detection | None:
         """Feed one frame; return the first detection it completes, if any."""
-        v = self._vec
-        o = frame.orientation
-        v[0], v[1], v[2] = o.roll_rad, o.pitch_rad, o.yaw_rad
-        v[3], v[4], v[5] = frame.acc_m_s2
-        v[6], v[7], v[8] = frame.lin_m_s2
-        has_gyro = frame.gyro_rad_s is not None
-        if frame.gyro_rad_s is not None:
-            v[9], v[10], v[11] = frame.gyro_rad_s
-        else:
-            v[9] = v[10] = v[11] = 0.0
-        if not math.isfinite(float(v.sum())):
+        o, acc, lin = frame.orientation, frame.acc_m_s2, frame.lin_m_s2
+        gyro = frame.gyro_rad_s
+        has_gyro = gyro is not None
+        if gyro is None:
+            gyro = (0.0, 0.0, 0.0)
+        # One assignment from floats, and the finiteness of their sum: no
+        # numpy call for either (each costs microseconds with cold caches).
+        values = (o.roll_rad, o.pitch_rad, o.yaw_rad, *acc, *lin, *gyro)
+        if not math.isfinite(sum(values)):
             self.bad_samples += 1
             return None
+        v = self._vec
+        v[:] = values
         if has_gyro != self._has_gyro:
             self._has_gyro = has_gyro
             self.matcher.set_available(has_gyro | ~self._gyro)
@@ -425,8 +426,11 @@ class TemplateRecogniser:
         rows = self.resampler.out
         matcher, x, columns = self.matcher, self._x, self._columns
         for k in range(count):
-            np.take(rows[k], columns, out=x)
-            g = matcher.push(x)
+            if self._all_columns:
+                g = matcher.push(rows[k])
+            else:
+                np.take(rows[k], columns, out=x)
+                g = matcher.push(x)
             if g >= 0 and detection is None:
                 detection = Detection(
                     label=self.templates.labels[g],
