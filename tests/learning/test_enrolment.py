@@ -40,7 +40,7 @@ def _shifted(rec: Recording, t0_ms: float) -> Iterator[SignalFrame]:
 class ScriptedWatch:
     """A generated person who does what the enrolment prompts (or ``perform`` says)."""
 
-    def __init__(self, enrolment: Enrolment, perform: Callable[[str, int], str]):
+    def __init__(self, enrolment: Enrolment, perform: Callable[[str, int], str | None]):
         self.enrolment = enrolment
         self.perform = perform
         self.rng = np.random.default_rng(5)
@@ -61,6 +61,8 @@ class ScriptedWatch:
         for p in prompts:
             if p.kind is PromptKind.GO and p.label is not None:
                 label = self.perform(p.label, self.round)
+                if label is None:  # the person does nothing
+                    continue
                 rec = generate_session(self.rng, PERSON, [label], idle_s=(0.2, 0.3))
                 self._feed(_shifted(rec, self.t_ms + 20.0), math.inf)
 
@@ -102,8 +104,21 @@ def test_three_of_each_a_check_and_done() -> None:
     messages = [p.message for p in watch.prompts]
     assert "personalising: hold on" in messages
     assert "check: each gesture once more" in messages
-    assert any(m.startswith("recognised ") for m in messages)
+    verdicts = [p for p in watch.prompts if p.kind is PromptKind.RECOGNISED]
+    assert [(p.label, p.message) for p in verdicts] == [
+        ("up", "recognised UP"),
+        ("down", "recognised DOWN"),
+        ("left", "recognised LEFT"),
+    ]
+    assert [p.kind for p in watch.prompts].count(PromptKind.ADAPTING) == 1
+    assert not any(p.kind is PromptKind.MISSED for p in watch.prompts)
     assert messages[-1] == "done: 3 of 3 recognised"
+    # Every round is kept as data: the collection and the check.
+    rounds = enrolment.rounds()
+    assert [[e.label for e in r.events] for r in rounds] == [
+        ["up", "down", "left"] * 3,
+        ["up", "down", "left"],
+    ]
     # The collected repetitions are a usable recording: the personalised
     # model recognises them.
     tuned = personalise("spotter", starter_model("spotter"), data)
@@ -130,6 +145,8 @@ def test_a_gesture_the_check_misses_is_collected_again() -> None:
     assert [e.label for e in rounds[1].events] == ["up", "down"]  # the check's
     assert [e.label for e in rounds[2].events] == ["down"] * 3  # again: Down only
     assert "again: DOWN" in [p.message for p in watch.prompts]
+    missed = [p for p in watch.prompts if p.kind is PromptKind.MISSED]
+    assert [(p.label, p.message) for p in missed] == [("down", "missed DOWN (saw UP)")]
 
 
 def test_what_is_still_missed_after_the_retries_is_reported() -> None:
@@ -143,6 +160,27 @@ def test_what_is_still_missed_after_the_retries_is_reported() -> None:
     assert enrolment.on_frame(next(_shifted(_idle(), 0.0)), 999.0) == []
     assert enrolment.tick(999.0) == []
     assert math.isinf(enrolment.next_deadline())
+
+
+def test_a_check_repetition_with_nothing_done_is_missed_when_the_next_is_prompted() -> (
+    None
+):
+    """No detection while Up is open: missed (nothing seen) before Down's prompt."""
+    plan = EnrolmentPlan(labels=("up", "down"), pace=PACE, retries=0)
+    enrolment = Enrolment(plan)
+    watch = ScriptedWatch(
+        enrolment, lambda label, r: None if r == 1 and label == "up" else label
+    )
+    watch.run(_adapt)
+    assert [(c.label, c.recognised, c.passed) for c in enrolment.checks] == [
+        ("up", None, False),
+        ("down", "down", True),
+    ]
+    kinds = [(p.kind, p.label) for p in watch.prompts]
+    at = kinds.index((PromptKind.MISSED, "up"))
+    assert kinds[at + 1] == (PromptKind.READY, "down")
+    assert "missed UP" in [p.message for p in watch.prompts]
+    assert enrolment.failed == ("up",)
 
 
 def _idle() -> Recording:

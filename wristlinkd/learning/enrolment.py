@@ -15,9 +15,12 @@ edge owns the watch, the clock and the thread the adaptation runs on.
   :attr:`Stage.ADAPTING` (the edge calls :func:`personalise` with
   :meth:`Enrolment.training_data` and hands the result back with
   :meth:`Enrolment.adapted`), then a check round (one more of each, streamed
-  through the personalised recogniser as it comes), then done. A gesture
-  the check misses is collected again and the model adapted once more, up
-  to ``retries`` times; what is still missed then is reported, not hidden.
+  through the personalised recogniser as it comes, each repetition's result
+  announced as soon as it is known: ``recognised`` at the first detection of
+  the prompted gesture, ``missed`` at a detection of another one or when the
+  next repetition is prompted with none), then done. A gesture the check
+  misses is collected again and the model adapted once more, up to
+  ``retries`` times; what is still missed then is reported, not hidden.
 * :class:`ConfirmedGestures` collects the repetitions online adaptation
   learns from: the frames around each detection the pilot confirmed by
   continuing (no other detection within ``confirm_s``: a wrong command is
@@ -47,8 +50,9 @@ from wristlinkd.learning.prompted import (
     PromptedSession,
     PromptKind,
     SessionPlan,
+    shown,
 )
-from wristlinkd.learning.scoring import CLASS_OF, StreamResult, assign_detections
+from wristlinkd.learning.scoring import CLASS_OF
 
 __all__ = [
     "CheckResult",
@@ -171,8 +175,9 @@ class CheckResult:
 
     Attributes:
         label: the gesture prompted.
-        recognised: what the personalised recogniser said first (``None``:
-            nothing).
+        recognised: what the personalised recogniser said first while the
+            repetition was open, from its ``ready`` prompt to the next
+            repetition's (``None``: nothing).
         passed: whether it was the prompted gesture (by class: both circle
             directions are Circle).
     """
@@ -203,7 +208,8 @@ class Enrolment:
         self._frames: list[SignalFrame] = []
         self._collected: list[Recording] = []
         self._recogniser: Recogniser | None = None
-        self._detections: list[Detection] = []
+        self._open: tuple[int, str] | None = None  # the check repetition open
+        self._rounds: list[Recording] = []
         self._now = 0.0
 
     def start(self) -> list[Prompt]:
@@ -219,8 +225,9 @@ class Enrolment:
     def on_frame(self, frame: SignalFrame, now: float) -> list[Prompt]:
         """Take one frame (arrival time ``now``); return prompts to show.
 
-        While checking, a detection of the personalised recogniser is
-        announced at once (a ``rest`` prompt naming it).
+        While checking, the first detection of the personalised recogniser
+        in an open repetition decides it at once (a ``recognised`` or
+        ``missed`` prompt); later ones until the next repetition are extra.
         """
         if self.stage not in (Stage.COLLECTING, Stage.CHECKING):
             return []
@@ -230,16 +237,7 @@ class Enrolment:
         if self._recogniser is not None:
             d = self._recogniser.push(frame)
             if d is not None:
-                self._detections.append(d)
-                prompts.append(
-                    Prompt(
-                        PromptKind.REST,
-                        d.label,
-                        len(self._detections) - 1,
-                        self._session.plan.total,
-                        f"recognised {d.label.upper()}",
-                    )
-                )
+                prompts += self._judge(d.label)
         return prompts
 
     def tick(self, now: float) -> list[Prompt]:
@@ -248,6 +246,8 @@ class Enrolment:
             return []
         self._now = now
         prompts, _ = self._session.tick(now)
+        if self.stage is Stage.CHECKING:
+            prompts = self._with_verdicts(prompts)
         if not self._session.done:
             return prompts
         prompts = [p for p in prompts if p.kind is not PromptKind.DONE]
@@ -255,8 +255,11 @@ class Enrolment:
         if self.stage is Stage.COLLECTING:
             self._collected.append(recording)
             self.stage = Stage.ADAPTING
-            return [*prompts, self._note("personalising: hold on")]
-        self._score_check(recording)
+            total = self._session.plan.total
+            adapting = Prompt(
+                PromptKind.ADAPTING, None, total, total, "personalising: hold on"
+            )
+            return [*prompts, adapting]
         return [*prompts, *self._after_check(recording)]
 
     def training_data(self) -> tuple[Recording, ...]:
@@ -269,6 +272,14 @@ class Enrolment:
             raise UsageError("no repetitions collected yet")
         return tuple(self._collected)
 
+    def rounds(self) -> tuple[Recording, ...]:
+        """Return every finished round's recording, collection and check alike.
+
+        Each has one event per prompted repetition, labelled as prompted:
+        the whole enrolment as data, to train on again later.
+        """
+        return tuple(self._rounds)
+
     def adapted(self, recogniser: Recogniser) -> list[Prompt]:
         """Take the personalised recogniser; start the check round.
 
@@ -280,7 +291,7 @@ class Enrolment:
         self.attempts += 1
         self._recogniser = recogniser
         recogniser.reset()
-        self._detections = []
+        self._open = None
         self.stage = Stage.CHECKING
         self._session = PromptedSession(
             self.plan.round(self.plan.labels, self.plan.check_repetitions)
@@ -300,6 +311,42 @@ class Enrolment:
     def _note(self, message: str) -> Prompt:
         return Prompt(PromptKind.REST, None, 0, self._session.plan.total, message)
 
+    def _judge(self, recognised: str | None) -> list[Prompt]:
+        """Decide the open check repetition (``recognised``: the detection)."""
+        if self._open is None:  # none open, or already decided
+            return []
+        index, label = self._open
+        self._open = None
+        passed = recognised is not None and self._class_of.get(
+            recognised, recognised
+        ) == self._class_of.get(label, label)
+        self.checks.append(CheckResult(label, recognised, passed))
+        total = self._session.plan.total
+        if passed:
+            return [
+                Prompt(
+                    PromptKind.RECOGNISED,
+                    label,
+                    index,
+                    total,
+                    f"recognised {shown(label)}",
+                )
+            ]
+        seen = f" (saw {shown(recognised)})" if recognised is not None else ""
+        message = f"missed {shown(label)}{seen}"
+        return [Prompt(PromptKind.MISSED, label, index, total, message)]
+
+    def _with_verdicts(self, prompts: list[Prompt]) -> list[Prompt]:
+        """Close the open repetition (missed) at the next ``ready`` or the end."""
+        out: list[Prompt] = []
+        for p in prompts:
+            if p.kind in (PromptKind.READY, PromptKind.DONE):
+                out += self._judge(None)
+            if p.kind is PromptKind.READY and p.label is not None:
+                self._open = (p.index, p.label)
+            out.append(p)
+        return out
+
     def _last_time_ms(self) -> float:
         return self._frames[-1].watch_time_ms if self._frames else 0.0
 
@@ -311,24 +358,9 @@ class Enrolment:
             "subject": self.plan.person,
             "name": f"enrolment/{self.stage.value}/{self.attempts}",
         }
-        return frames_recording(frames, self._session.events, meta)
-
-    def _score_check(self, recording: Recording) -> None:
-        result = StreamResult(
-            name=recording.meta["name"],
-            source="recording",
-            subject=self.plan.person,
-            events=recording.events,
-            detections=tuple(self._detections),
-            duration_s=0.0,
-        )
-        predicted, _ = assign_detections(result)
-        for event, p in zip(result.events, predicted, strict=True):
-            label = p.label if p is not None else None
-            passed = label is not None and self._class_of.get(
-                label, label
-            ) == self._class_of.get(event.label, event.label)
-            self.checks.append(CheckResult(event.label, label, passed))
+        recording = frames_recording(frames, self._session.events, meta)
+        self._rounds.append(recording)
+        return recording
 
     def _after_check(self, recording: Recording) -> list[Prompt]:
         self._recogniser = None
@@ -349,7 +381,7 @@ class Enrolment:
         self._collected.append(recording)
         self.stage = Stage.COLLECTING
         self._session = PromptedSession(self.plan.round(failed, self.plan.repetitions))
-        note = self._note("again: " + ", ".join(label.upper() for label in failed))
+        note = self._note("again: " + ", ".join(shown(label) for label in failed))
         return [note, *self._session.on_sample(self._last_time_ms(), self._now)]
 
 

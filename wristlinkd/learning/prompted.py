@@ -27,7 +27,12 @@ from enum import StrEnum
 from wristlinkd.core.errors import UsageError
 from wristlinkd.core.recording import GestureEvent
 
-__all__ = ["Prompt", "PromptKind", "PromptedSession", "SessionPlan"]
+__all__ = ["Prompt", "PromptKind", "PromptedSession", "SessionPlan", "shown"]
+
+
+def shown(label: str) -> str:
+    """Return a gesture label as the screen shows it (``circle_cw`` -> ``CIRCLE CW``)."""
+    return label.upper().replace("_", " ")
 
 
 class PromptKind(StrEnum):
@@ -38,6 +43,10 @@ class PromptKind(StrEnum):
     GO = "go"  # perform it now
     REST = "rest"  # relax
     DONE = "done"  # the session is over
+    # Enrolment only (wristlinkd.learning.enrolment):
+    ADAPTING = "adapting"  # the model is being personalised: wait
+    RECOGNISED = "recognised"  # a check repetition was recognised
+    MISSED = "missed"  # a check repetition was not (or as another gesture)
 
 
 @dataclass(frozen=True, slots=True)
@@ -207,9 +216,9 @@ class PromptedSession:
     ) -> Prompt:
         total = self.plan.total
         if kind is PromptKind.READY and label is not None:
-            message = f"{label.upper()} ({index + 1}/{total})"
+            message = f"{shown(label)} ({index + 1}/{total})"
         elif kind is PromptKind.GO and label is not None:
-            message = f"{label.upper()} {note}"
+            message = f"{shown(label)} {note}"
         else:
             message = note
         return Prompt(kind, label, index, total, message)
