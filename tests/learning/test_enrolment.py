@@ -134,8 +134,11 @@ def test_a_gesture_the_check_misses_is_collected_again() -> None:
 
     plan = EnrolmentPlan(labels=("up", "down"), pace=PACE, retries=1)
     enrolment = Enrolment(plan)
+    assert enrolment.progress == (0, 8)  # 2 x 3, then a check of 2
     watch = ScriptedWatch(enrolment, perform)
     watch.run(_adapt)
+    # 6 collected, a check of 2, Down again 3 times, a second check of 2.
+    assert enrolment.progress == (13, 13)
     first, second = enrolment.checks[:2], enrolment.checks[2:]
     assert [(c.label, c.passed) for c in first] == [("up", True), ("down", False)]
     assert first[1].recognised == "up"

@@ -32,6 +32,7 @@ COMMANDS: dict[str, str] = {
     "sim": "wristlinkd.commands.sim",
     "check-config": "wristlinkd.commands.check_config",
     "record": "wristlinkd.commands.record",
+    "enrol": "wristlinkd.commands.enrol",
     "train": "wristlinkd.commands.train",
     "evaluate": "wristlinkd.commands.evaluate",
     "stats": "wristlinkd.commands.stats",

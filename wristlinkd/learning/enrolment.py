@@ -300,6 +300,21 @@ class Enrolment:
         return [note, *self._session.on_sample(self._last_time_ms(), self._now)]
 
     @property
+    def progress(self) -> tuple[int, int]:
+        """Return (repetitions done, repetitions planned so far), every round.
+
+        The plan grows when a missed gesture is collected again.
+        """
+        done = sum(len(r.events) for r in self._rounds)
+        planned = done
+        if self.stage in (Stage.COLLECTING, Stage.CHECKING):
+            done += self._session.completed
+            planned += self._session.plan.total
+        if self.stage in (Stage.COLLECTING, Stage.ADAPTING):
+            planned += len(self.plan.labels) * self.plan.check_repetitions
+        return done, planned
+
+    @property
     def failed(self) -> tuple[str, ...]:
         """Return the labels the latest check missed, in plan order."""
         latest = self.checks[-len(self.plan.labels) * self.plan.check_repetitions :]
