@@ -80,18 +80,9 @@ class ScriptedWatch:
         """Stream until the enrol process says bye."""
         loop = asyncio.get_running_loop()
         async with connect(self.url, proxy=None, compression=None) as ws:
-            await ws.send(
-                json.dumps(
-                    {
-                        "type": "hello",
-                        "protocol": 1,
-                        "watch_id": "scripted",
-                        "token": TOKEN,
-                        "role": "pilot",
-                        "device": "test",
-                    }
-                )  # fmt: skip
-            )
+            hello = {"type": "hello", "protocol": 1, "watch_id": "scripted",
+                     "token": TOKEN, "role": "pilot", "device": "test"}  # fmt: skip
+            await ws.send(json.dumps(hello))
             self._take(await ws.recv())
 
             async def reader() -> None:
@@ -136,7 +127,8 @@ async def _enrol(
         "--token", TOKEN, *PACE, *args,
         stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
     )  # fmt: skip
-    assert proc.stdout is not None and proc.stderr is not None
+    assert proc.stdout is not None
+    assert proc.stderr is not None
     err_lines: list[str] = []
     try:
         async with asyncio.timeout(WAIT_S):
@@ -163,7 +155,7 @@ async def _enrol(
 async def test_enrol_follows_the_prompts_and_recollects_a_wrong_performance(
     tmp_path: Path,
 ) -> None:
-    """Collect, adapt, check: Down performed as Up is missed, collected again, passes."""
+    """Collect, adapt, check: Down done as Up is missed, collected again, passes."""
     model, csv = tmp_path / "me.json", tmp_path / "me.csv"
 
     def perform(label: str, checks: int) -> str:
@@ -196,7 +188,8 @@ async def test_enrol_follows_the_prompts_and_recollects_a_wrong_performance(
     haptics = [m for m in watch.messages if isinstance(m, Haptic)]
     assert len(haptics) >= 2 * phases.count("go")  # ready + go per repetition
     # What the person was asked: Down again after the miss.
-    asked = ["up", "down"] + ["up", "down"] + ["down"] + ["up", "down"]
+    # collected, checked, Down again, checked
+    asked = ["up", "down", "up", "down", "down", "up", "down"]
     assert [p for p, _ in watch.performed] == asked
     # The summary says what passed and how to use the model.
     assert "enrolment: 2 of 2 gestures recognised in the check (2 adaptations)" in out

@@ -31,7 +31,7 @@ __all__ = ["Prompt", "PromptKind", "PromptedSession", "SessionPlan", "shown"]
 
 
 def shown(label: str) -> str:
-    """Return a gesture label as the screen shows it (``circle_cw`` -> ``CIRCLE CW``)."""
+    """Return a label as the screen shows it (``circle_cw`` -> ``CIRCLE CW``)."""
     return label.upper().replace("_", " ")
 
 
