@@ -111,6 +111,11 @@ def test_three_of_each_a_check_and_done() -> None:
         ("left", "recognised LEFT"),
     ]
     assert [p.kind for p in watch.prompts].count(PromptKind.ADAPTING) == 1
+    # A result stays on the screen through the rest: the next prompt is a
+    # ready (or the end).
+    kinds = [p.kind for p in watch.prompts]
+    after = [kinds[i + 1] for i, k in enumerate(kinds) if k is PromptKind.RECOGNISED]
+    assert after == [PromptKind.READY, PromptKind.READY, PromptKind.DONE]
     assert not any(p.kind is PromptKind.MISSED for p in watch.prompts)
     assert messages[-1] == "done: 3 of 3 recognised"
     # Every round is kept as data: the collection and the check.

@@ -296,8 +296,7 @@ class Enrolment:
         self._session = PromptedSession(
             self.plan.round(self.plan.labels, self.plan.check_repetitions)
         )
-        note = self._note("check: each gesture once more")
-        return [note, *self._session.on_sample(self._last_time_ms(), self._now)]
+        return self._lead_in("check: each gesture once more")
 
     @property
     def progress(self) -> tuple[int, int]:
@@ -326,6 +325,14 @@ class Enrolment:
     def _note(self, message: str) -> Prompt:
         return Prompt(PromptKind.REST, None, 0, self._session.plan.total, message)
 
+    def _lead_in(self, message: str) -> list[Prompt]:
+        """Start the new round's lead-in, shown as ``message`` (not "hold still").
+
+        The note stays on the screen through the lead-in, long enough to read.
+        """
+        self._session.on_sample(self._last_time_ms(), self._now)
+        return [self._note(message)]
+
     def _judge(self, recognised: str | None) -> list[Prompt]:
         """Decide the open check repetition (``recognised``: the detection)."""
         if self._open is None:  # none open, or already decided
@@ -352,13 +359,19 @@ class Enrolment:
         return [Prompt(PromptKind.MISSED, label, index, total, message)]
 
     def _with_verdicts(self, prompts: list[Prompt]) -> list[Prompt]:
-        """Close the open repetition (missed) at the next ``ready`` or the end."""
+        """Close the open repetition (missed) at the next ``ready`` or the end.
+
+        The ``rest`` that ends the ``go`` of a repetition already decided is
+        left out: the result stays on the screen through the rest.
+        """
         out: list[Prompt] = []
         for p in prompts:
             if p.kind in (PromptKind.READY, PromptKind.DONE):
                 out += self._judge(None)
             if p.kind is PromptKind.READY and p.label is not None:
                 self._open = (p.index, p.label)
+            if p.kind is PromptKind.REST and self._open is None:
+                continue  # (tick's rests all end a go)
             out.append(p)
         return out
 
@@ -396,8 +409,7 @@ class Enrolment:
         self._collected.append(recording)
         self.stage = Stage.COLLECTING
         self._session = PromptedSession(self.plan.round(failed, self.plan.repetitions))
-        note = self._note("again: " + ", ".join(shown(label) for label in failed))
-        return [note, *self._session.on_sample(self._last_time_ms(), self._now)]
+        return self._lead_in("again: " + ", ".join(shown(label) for label in failed))
 
 
 class ConfirmedGestures:

@@ -33,6 +33,14 @@
   const GYRO_LIMIT_RAD_S = 39.9;
   const GESTURE_SHOWN_MS = 2500;
   const GLYPHS = { up: '↑', down: '↓', left: '←', right: '→', circle: '⟳' };
+  // Guided sessions (watch-protocol.md 4.8): `wristlinkd record` and `enrol`
+  // prompt with state messages; the prompt's text is the headline then.
+  const GUIDED = { recording: 'recording', enrolling: 'enrolment' };
+  const GUIDED_PHASES = {
+    waiting: 'waiting for motion', ready: 'get ready', go: 'go', rest: 'rest',
+    adapting: 'adapting the model', recognised: 'check: recognised',
+    missed: 'check: missed', done: 'done',
+  };
 
   // -- pure helpers (also used by the browser tests) --------------------------
 
@@ -209,10 +217,45 @@
     el.textContent = text || '';
   }
 
+  // A guided session's prompt: its text large ("UP (1/18)", "UP NOW",
+  // "missed DOWN (saw UP)"), the session and phase above the gesture's glyph,
+  // coloured by phase (go: blue, recognised: green, missed: red). A check
+  // result stays in the small line under the next prompts (and "done") until
+  // the next "go".
+  let guidedResult = null;
+  function showGuided(msg) {
+    const result = msg.phase === 'recognised' || msg.phase === 'missed';
+    if (result) guidedResult = msg;
+    else if (msg.phase === 'go' || msg.phase === 'waiting') guidedResult = null;
+    const text = msg.message || msg.phase;
+    const el = $('state');
+    el.textContent = text;
+    el.className = 'state' + (text.length > 12 ? ' long' : '');
+    $('phase').textContent = GUIDED[msg.state] + ' · ' + (GUIDED_PHASES[msg.phase] || msg.phase);
+    const note = guidedResult && !result ? guidedResult : null;
+    $('message').textContent = note ? note.message : '';
+    $('message').className = 'message' + (note ? ' ' + note.phase : '');
+    clearTimeout(gestureTimer);
+    const mark = msg.phase === 'missed' ? ' ✗' : msg.phase === 'recognised' ? ' ✓' : '';
+    const g = $('gesture');
+    g.textContent = msg.gesture ? (GLYPHS[msg.gesture] || msg.gesture.toUpperCase()) + mark : '';
+    g.className = 'gesture';
+    $('face').className = 'guided ' + msg.phase;
+  }
+
   function showState(msg) {
     ui.state = msg.state;
     ui.phase = msg.phase;
     ui.message = msg.message || '';
+    if (GUIDED[msg.state]) {
+      ui.gesture = msg.gesture;
+      ui.accepted = msg.accepted;
+      showGuided(msg);
+      return;
+    }
+    $('face').className = '';
+    $('state').className = 'state';
+    $('message').className = 'message';
     $('state').textContent = msg.state.replace(/_/g, ' ');
     $('phase').textContent = msg.phase && msg.phase !== 'idle' ? msg.phase.replace(/_/g, ' ') : '';
     $('message').textContent = ui.message;
