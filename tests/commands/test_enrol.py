@@ -17,6 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import pytest
 from websockets.asyncio.client import connect
 from websockets.exceptions import ConnectionClosed
 
@@ -264,3 +265,62 @@ def test_bad_arguments_are_refused_before_listening(tmp_path: Path) -> None:
     assert main(["enrol", "--out", out, "--repetitions", "0"]) == 2
     (tmp_path / "junk.json").write_text("{}")
     assert main(["enrol", "--out", out, "--base", str(tmp_path / "junk.json")]) == 65
+
+
+def test_enrol_from_a_session_recording_learns_the_confirmed_gestures(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The daemon's session recording in, the confirmed gestures personalise."""
+    from wristlinkd.adapters.model_files import starter_model
+    from wristlinkd.cli import main
+    from wristlinkd.core.fusion import WatchFusion
+    from wristlinkd.core.recogniser import Detection
+    from wristlinkd.daemon.recorder import SessionRecorder
+
+    # A flight's recording as the daemon writes it: the samples with their
+    # fused frames, each gesture its recogniser spots as an event. A wrong
+    # Right comes 1 s after the first Up (as if the pilot had corrected it).
+    recorder = SessionRecorder(tmp_path, {"subject": "pilot"})
+    motion = WatchMotion(np.random.default_rng(5), PERSON)
+    samples = motion.still(2.0)
+    for label in ("up", "left", "up", "left"):
+        samples += motion.gesture(label, 0.05) + motion.still(4.0)
+    fusion = WatchFusion()
+    recogniser = load_recogniser("spotter", starter_model("spotter"))
+    spotted: list[str] = []
+    wrong_at: float | None = None
+    for s in samples:
+        frame = fusion.update(s)
+        d = recogniser.push(frame)
+        if d is not None:
+            recorder.detection(d, s.watch_time_ms / 1000.0)
+            spotted.append(d.label)
+            if len(spotted) == 1:
+                wrong_at = d.watch_time_ms + 1000.0
+        if wrong_at is not None and s.watch_time_ms >= wrong_at:
+            recorder.detection(Detection("right", 0.9, s.watch_time_ms), 0.0)
+            wrong_at = None
+        recorder.sample(s, frame)
+    recorder.close()
+    assert spotted == ["up", "left", "up", "left"]
+    session = str(recorder.csv_path)
+    model = tmp_path / "me.json"
+    argv = ["enrol", "--from", session, "--out", str(model), "--json"]
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["sessions"][session] == {
+        "detections": 5,
+        "confirmed": 4,
+        "used": 4,
+        "dropped": 1,  # the first Up, corrected at once
+        "unconfirmed": 0,
+    }
+    assert summary["repetitions"] == {"right": 1, "left": 2, "up": 1}
+    assert {"up", "left"} <= set(load_recogniser("default", model.read_bytes()).labels)
+    # Only some gestures, a session with none of them, a missing file.
+    assert main([*argv, "--labels", "left"]) == 0
+    assert json.loads(capsys.readouterr().out)["repetitions"] == {"left": 2}
+    assert main([*argv, "--labels", "down"]) == 65
+    assert "no confirmed gestures of down" in capsys.readouterr().err
+    missing = ["enrol", "--from", str(tmp_path / "none.csv"), "--out", str(model)]
+    assert main(missing) == 66

@@ -20,6 +20,7 @@ from wristlinkd.learning.enrolment import (
     Enrolment,
     EnrolmentPlan,
     Stage,
+    confirmed_in_session,
     frames_recording,
     personalise,
 )
@@ -266,3 +267,35 @@ def test_confirmed_gestures_settings_and_thin_data() -> None:
     assert frames_recording(frames[:2], [event], {"a": "b"}).events == (event,)
     no_gyro = [dataclasses.replace(f, gyro_rad_s=None) for f in frames[:2]]
     assert not frames_recording(no_gyro, [], {}).has("gx", "gy", "gz")
+
+
+def test_a_session_recording_gives_the_confirmed_gestures() -> None:
+    """Detections as the daemon records them: confirmed ones become repetitions."""
+    rng = np.random.default_rng(4)
+    rec = generate_session(rng, PERSON, ["up", "down", "left"], idle_s=(3.5, 4.0))
+    e_up, e_down, _ = rec.events
+    # What the daemon's recorder writes: each recognised gesture as an event
+    # at the watch time it completed. Down is corrected by a Right 1 s later;
+    # Left is the last, 0.5 s before the recording ends: not known yet.
+    t_end = float(rec.t_ms[-1])
+    detected = [
+        GestureEvent(e_up.end_ms, e_up.end_ms, "up"),
+        GestureEvent(e_down.end_ms, e_down.end_ms, "down"),
+        GestureEvent(e_down.end_ms + 1000.0, e_down.end_ms + 1000.0, "right"),
+        GestureEvent(t_end - 500.0, t_end - 500.0, "left"),
+    ]
+    session = dataclasses.replace(
+        rec, events=tuple(detected), meta={"subject": "pilot-7"}
+    )
+    got = confirmed_in_session(session)
+    assert got.detections == 4
+    assert [r.events[0].label for r in got.repetitions] == ["up", "right"]
+    assert got.dropped == 1  # the corrected Down
+    assert got.unconfirmed == 1  # the Left at the very end
+    up = got.repetitions[0]
+    assert up.events[0].start_ms <= e_up.start_ms
+    assert up.events[0].end_ms >= e_up.end_ms
+    assert up.meta["person"] == "recording:pilot-7"
+    # A shorter confirmation window confirms the Down too.
+    quick = confirmed_in_session(session, confirm_s=0.8, after_s=0.5)
+    assert [r.events[0].label for r in quick.repetitions][:3] == ["up", "down", "right"]

@@ -52,6 +52,13 @@ phone's browser opens the watch page at http(s)://HOST:PORT/watch#token=TOKEN).
 4. Done: the model file is written (--out), with what passed and what did
    not, and the configuration line that makes the daemon use it.
 
+Online adaptation, offline: with --from SESSION.csv (repeatable; the daemon's
+session recordings, [recording] enabled = true) there is no watch: every
+gesture the pilot confirmed by continuing (no other gesture within
+--confirm-s; a wrong command is usually corrected at once) becomes a
+repetition, and the base (typically your enrolled model) is personalised
+with them.
+
 Exit status: 0 every gesture passed the check; 1 some still missed (the
 model is written all the same); 2 usage; 65 a bad base model or unusable
 repetitions; 66 no --base file; 69 no watch (or the port is taken); 78 bad
@@ -62,6 +69,7 @@ examples:
   wristlinkd enrol --out me.json --keep-recording me.csv
   wristlinkd enrol --base me.json --labels circle_ccw --out me2.json
   wristlinkd train me.csv --adapt starter --out me.json  # again later, offline
+  wristlinkd enrol --from session-20260101-120000.csv --base me.json --out me.json
 """
 
 
@@ -114,6 +122,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=[],
         metavar="KEY=NUMBER",
         help="an adaptation option of the method, e.g. adapt_epochs=8 (repeatable)",
+    )
+    parser.add_argument(
+        "--from",
+        dest="sessions",
+        action="append",
+        default=[],
+        metavar="SESSION_CSV",
+        help="no watch: learn from the gestures confirmed in these daemon "
+        "session recordings (repeatable)",
+    )
+    parser.add_argument(
+        "--confirm-s",
+        type=float,
+        default=3.0,
+        help="with --from: a gesture is confirmed when no other follows within "
+        "this long (default: 3)",
     )
     parser.add_argument("--json", action="store_true", help="print a JSON summary")
     add_watch_arguments(parser)
@@ -179,6 +203,8 @@ def run(args: argparse.Namespace) -> int:
             )
     else:
         labels = tuple(sorted(known, key=lambda x: (_rank(x), x)))
+    if args.sessions:
+        return _from_sessions(args, method, base, labels, options)
     try:
         plan = EnrolmentPlan(
             labels=labels,
@@ -391,3 +417,106 @@ def _finish(flow: _Flow, args: argparse.Namespace) -> int:
             )
     sys.stdout.flush()
     return int(ExitCode.FAILURE) if failed else int(ExitCode.OK)
+
+
+def _from_sessions(
+    args: argparse.Namespace,
+    method: str,
+    base: bytes,
+    labels: tuple[str, ...],
+    options: dict[str, float],
+) -> int:
+    """Personalise ``base`` with the confirmed gestures of session recordings."""
+    from wristlinkd.commands._gestures import progress_bar
+    from wristlinkd.core.recording import parse_recording
+    from wristlinkd.learning.enrolment import confirmed_in_session, personalise
+
+    if args.keep_recording:
+        return fail(
+            "--keep-recording is for a live enrolment",
+            "the session recordings are the data already",
+            ExitCode.USAGE,
+        )
+    reps: list[Recording] = []
+    per_file: dict[str, dict[str, int]] = {}
+    with progress_bar("adapting") as progress:
+        steps = len(args.sessions) + 1
+        for i, name in enumerate(args.sessions):
+            progress(i, steps, name)
+            try:
+                text = Path(name).read_text(encoding="utf-8")
+            except OSError as e:
+                return fail(
+                    f"cannot read {name}: {e.strerror}",
+                    "give session recordings ([recording] enabled = true)",
+                    ExitCode.NOINPUT,
+                )
+            try:
+                got = confirmed_in_session(
+                    parse_recording(text), confirm_s=args.confirm_s
+                )
+            except DatasetError as e:
+                return fail(f"{name}: {e}", code=ExitCode.DATAERR)
+            except UsageError as e:
+                return fail(str(e), code=ExitCode.USAGE)
+            kept = [r for r in got.repetitions if r.events[0].label in labels]
+            reps += kept
+            per_file[name] = {
+                "detections": got.detections,
+                "confirmed": len(got.repetitions),
+                "used": len(kept),
+                "dropped": got.dropped,
+                "unconfirmed": got.unconfirmed,
+            }
+        if not reps:
+            return fail(
+                "no confirmed gestures of "
+                + ", ".join(labels)
+                + " in "
+                + ", ".join(args.sessions),
+                "fly with [recording] enabled = true; a gesture counts when no "
+                "other follows within --confirm-s",
+                ExitCode.DATAERR,
+            )
+        progress(steps - 1, steps, "personalising")
+        try:
+            trained = personalise(method, base, reps, options)
+        except (DatasetError, ModelError) as e:
+            return fail(f"cannot personalise: {e}", code=ExitCode.DATAERR)
+    out = Path(args.out)
+    try:
+        out.write_bytes(trained.model)
+    except OSError as e:
+        return fail(f"cannot write {out}: {e.strerror}")
+    counts: dict[str, int] = {}
+    for r in reps:
+        counts[r.events[0].label] = counts.get(r.events[0].label, 0) + 1
+    config_line = f'model = "{out.resolve()}"'
+    if args.json:
+        emit_json(
+            {
+                "out": str(out),
+                "method": method,
+                "sessions": per_file,
+                "repetitions": counts,
+                "config": f"[recognition] {config_line}",
+            }
+        )
+    else:
+        for name, c in per_file.items():
+            print(
+                f"{name}: {c['detections']} gestures, {c['confirmed']} confirmed "
+                f"({c['used']} used), {c['dropped']} corrected, "
+                f"{c['unconfirmed']} too near the end"
+            )
+        print(
+            "personalised with "
+            + ", ".join(f"{n} {label}" for label, n in counts.items())
+        )
+        for line in trained.report:
+            print(f"  {line}")
+        print(f"model: {out} ({method}, personalised)")
+        print("use it: in your config.toml, under [recognition]:")
+        print(f"  {config_line}")
+    sys.stdout.flush()
+    return int(ExitCode.OK)

@@ -25,6 +25,11 @@ edge owns the watch, the clock and the thread the adaptation runs on.
   learns from: the frames around each detection the pilot confirmed by
   continuing (no other detection within ``confirm_s``: a wrong command is
   usually corrected at once), as labelled recordings for :func:`personalise`.
+  :func:`confirmed_in_session` runs it over a daemon session recording
+  (``[recording]``: the samples with their fused frames, each recognised
+  gesture an event at the watch time it completed), so the daemon, which
+  never imports this package, only records and ``wristlinkd enrol --from``
+  learns offline.
 
 Frames go in as :class:`~wristlinkd.core.signals.SignalFrame` (what the
 recogniser sees), with the monotonic ``now`` of their arrival.
@@ -59,7 +64,9 @@ __all__ = [
     "ConfirmedGestures",
     "Enrolment",
     "EnrolmentPlan",
+    "SessionGestures",
     "Stage",
+    "confirmed_in_session",
     "frames_recording",
     "personalise",
 ]
@@ -497,3 +504,66 @@ class ConfirmedGestures:
             "name": f"confirmed/{self.confirmed_total}",
         }
         self._confirmed.append(frames_recording(frames, [event], meta))
+
+
+@dataclass(frozen=True, slots=True)
+class SessionGestures:
+    """What a session recording gives online adaptation.
+
+    Attributes:
+        repetitions: the confirmed detections, as labelled recordings.
+        detections: recognised gestures in the session.
+        dropped: detections another followed within ``confirm_s`` (or with
+            no frames around them).
+        unconfirmed: detections too near the end of the recording to know.
+    """
+
+    repetitions: tuple[Recording, ...]
+    detections: int
+    dropped: int
+    unconfirmed: int
+
+
+def confirmed_in_session(
+    session: Recording,
+    confirm_s: float = 3.0,
+    before_s: float = 2.5,
+    after_s: float = 0.5,
+) -> SessionGestures:
+    """Return the gestures the pilot confirmed by continuing in a session recording.
+
+    The recording is the daemon's (``[recording]``): its events are the
+    recognised gestures, each at the watch time it completed. The frames
+    and detections are replayed through :class:`ConfirmedGestures` in watch
+    time (which stands for arrival time here: the recording has no other).
+
+    Raises:
+        DatasetError: if the recording has no fused orientation.
+        UsageError: for bad times (as :class:`ConfirmedGestures`).
+    """
+    detections = sorted(
+        (Detection(e.label, 1.0, e.end_ms) for e in session.events),
+        key=lambda d: d.watch_time_ms,
+    )
+    person = session.meta.get("person") or (
+        "recording:" + session.meta.get("subject", "me")
+    )
+    collector = ConfirmedGestures(
+        person, confirm_s, before_s, after_s, keep=max(1, len(detections))
+    )
+    pending = 0
+    for frame in session.frames():
+        now = frame.watch_time_ms / 1000.0
+        while pending < len(detections) and (
+            detections[pending].watch_time_ms <= frame.watch_time_ms
+        ):
+            collector.on_detection(detections[pending], now)
+            pending += 1
+        collector.on_frame(frame, now)
+    decided = collector.confirmed_total + collector.dropped
+    return SessionGestures(
+        repetitions=collector.repetitions(),
+        detections=len(detections),
+        dropped=collector.dropped,
+        unconfirmed=len(detections) - decided,
+    )
