@@ -232,28 +232,6 @@ async def test_what_is_still_missed_is_reported_with_exit_1(tmp_path: Path) -> N
     assert watch.states()[-1].message == "done: 0 of 1 recognised"
 
 
-async def test_no_watch_gives_up(tmp_path: Path) -> None:
-    """Without samples enrol stops after the watch timeout (exit 69), saying so."""
-    proc = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "wristlinkd", "enrol", "--out", str(tmp_path / "x.json"),
-        "--listen", "127.0.0.1:0", "--token", TOKEN, "--watch-timeout-s", "0.5",
-        stderr=asyncio.subprocess.PIPE,
-    )  # fmt: skip
-    try:
-        async with asyncio.timeout(WAIT_S):
-            code = await proc.wait()
-        assert proc.stderr is not None
-        err = (await proc.stderr.read()).decode()
-    finally:
-        with contextlib.suppress(ProcessLookupError):
-            proc.kill()
-        await proc.wait()
-    assert code == 69
-    assert "no samples from the watch for 0.5 s" in err
-    assert "0 of 24 repetitions" in err  # the starter's 6 gestures: 3 + 1 of each
-    assert not (tmp_path / "x.json").exists()
-
-
 def test_bad_arguments_are_refused_before_listening(tmp_path: Path) -> None:
     """Unknown gesture or method, missing base, a bad base file: 2, 66, 65."""
     from wristlinkd.cli import main

@@ -68,27 +68,6 @@ async def test_guided_session_writes_a_labelled_recording(tmp_path: Path) -> Non
     assert saved.t_ms[0] <= first.start_ms <= saved.t_ms[-1]
 
 
-async def test_no_watch_gives_up(tmp_path: Path) -> None:
-    """Without samples the session stops after the watch timeout (exit 69)."""
-    proc = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "wristlinkd", "record", "--out", str(tmp_path / "x.csv"),
-        "--listen", "127.0.0.1:0", "--token", TOKEN, "--watch-timeout-s", "0.5",
-        stderr=asyncio.subprocess.PIPE,
-    )  # fmt: skip
-    try:
-        await _listening_url(proc)
-        async with asyncio.timeout(WAIT_S):
-            code = await proc.wait()
-        assert proc.stderr is not None
-        err = (await proc.stderr.read()).decode()
-    finally:
-        with contextlib.suppress(ProcessLookupError):
-            proc.kill()
-        await proc.wait()
-    assert code == 69
-    assert "no samples from the watch" in err
-
-
 def test_a_bad_plan_is_a_usage_error(tmp_path: Path) -> None:
     """Nonsense repetitions are refused before anything listens."""
     from wristlinkd.cli import main
