@@ -20,6 +20,7 @@ from wristlinkd.learning.enrolment import (
     Enrolment,
     EnrolmentPlan,
     Stage,
+    confirmed_in_session,
     frames_recording,
     personalise,
 )
@@ -40,7 +41,7 @@ def _shifted(rec: Recording, t0_ms: float) -> Iterator[SignalFrame]:
 class ScriptedWatch:
     """A generated person who does what the enrolment prompts (or ``perform`` says)."""
 
-    def __init__(self, enrolment: Enrolment, perform: Callable[[str, int], str]):
+    def __init__(self, enrolment: Enrolment, perform: Callable[[str, int], str | None]):
         self.enrolment = enrolment
         self.perform = perform
         self.rng = np.random.default_rng(5)
@@ -61,6 +62,8 @@ class ScriptedWatch:
         for p in prompts:
             if p.kind is PromptKind.GO and p.label is not None:
                 label = self.perform(p.label, self.round)
+                if label is None:  # the person does nothing
+                    continue
                 rec = generate_session(self.rng, PERSON, [label], idle_s=(0.2, 0.3))
                 self._feed(_shifted(rec, self.t_ms + 20.0), math.inf)
 
@@ -102,8 +105,26 @@ def test_three_of_each_a_check_and_done() -> None:
     messages = [p.message for p in watch.prompts]
     assert "personalising: hold on" in messages
     assert "check: each gesture once more" in messages
-    assert any(m.startswith("recognised ") for m in messages)
+    verdicts = [p for p in watch.prompts if p.kind is PromptKind.RECOGNISED]
+    assert [(p.label, p.message) for p in verdicts] == [
+        ("up", "recognised UP"),
+        ("down", "recognised DOWN"),
+        ("left", "recognised LEFT"),
+    ]
+    assert [p.kind for p in watch.prompts].count(PromptKind.ADAPTING) == 1
+    # A result stays on the screen through the rest: the next prompt is a
+    # ready (or the end).
+    kinds = [p.kind for p in watch.prompts]
+    after = [kinds[i + 1] for i, k in enumerate(kinds) if k is PromptKind.RECOGNISED]
+    assert after == [PromptKind.READY, PromptKind.READY, PromptKind.DONE]
+    assert not any(p.kind is PromptKind.MISSED for p in watch.prompts)
     assert messages[-1] == "done: 3 of 3 recognised"
+    # Every round is kept as data: the collection and the check.
+    rounds = enrolment.rounds()
+    assert [[e.label for e in r.events] for r in rounds] == [
+        ["up", "down", "left"] * 3,
+        ["up", "down", "left"],
+    ]
     # The collected repetitions are a usable recording: the personalised
     # model recognises them.
     tuned = personalise("spotter", starter_model("spotter"), data)
@@ -119,8 +140,11 @@ def test_a_gesture_the_check_misses_is_collected_again() -> None:
 
     plan = EnrolmentPlan(labels=("up", "down"), pace=PACE, retries=1)
     enrolment = Enrolment(plan)
+    assert enrolment.progress == (0, 8)  # 2 x 3, then a check of 2
     watch = ScriptedWatch(enrolment, perform)
     watch.run(_adapt)
+    # 6 collected, a check of 2, Down again 3 times, a second check of 2.
+    assert enrolment.progress == (13, 13)
     first, second = enrolment.checks[:2], enrolment.checks[2:]
     assert [(c.label, c.passed) for c in first] == [("up", True), ("down", False)]
     assert first[1].recognised == "up"
@@ -130,6 +154,8 @@ def test_a_gesture_the_check_misses_is_collected_again() -> None:
     assert [e.label for e in rounds[1].events] == ["up", "down"]  # the check's
     assert [e.label for e in rounds[2].events] == ["down"] * 3  # again: Down only
     assert "again: DOWN" in [p.message for p in watch.prompts]
+    missed = [p for p in watch.prompts if p.kind is PromptKind.MISSED]
+    assert [(p.label, p.message) for p in missed] == [("down", "missed DOWN (saw UP)")]
 
 
 def test_what_is_still_missed_after_the_retries_is_reported() -> None:
@@ -143,6 +169,27 @@ def test_what_is_still_missed_after_the_retries_is_reported() -> None:
     assert enrolment.on_frame(next(_shifted(_idle(), 0.0)), 999.0) == []
     assert enrolment.tick(999.0) == []
     assert math.isinf(enrolment.next_deadline())
+
+
+def test_a_check_repetition_with_nothing_done_is_missed_when_the_next_is_prompted() -> (
+    None
+):
+    """No detection while Up is open: missed (nothing seen) before Down's prompt."""
+    plan = EnrolmentPlan(labels=("up", "down"), pace=PACE, retries=0)
+    enrolment = Enrolment(plan)
+    watch = ScriptedWatch(
+        enrolment, lambda label, r: None if r == 1 and label == "up" else label
+    )
+    watch.run(_adapt)
+    assert [(c.label, c.recognised, c.passed) for c in enrolment.checks] == [
+        ("up", None, False),
+        ("down", "down", True),
+    ]
+    kinds = [(p.kind, p.label) for p in watch.prompts]
+    at = kinds.index((PromptKind.MISSED, "up"))
+    assert kinds[at + 1] == (PromptKind.READY, "down")
+    assert "missed UP" in [p.message for p in watch.prompts]
+    assert enrolment.failed == ("up",)
 
 
 def _idle() -> Recording:
@@ -220,3 +267,35 @@ def test_confirmed_gestures_settings_and_thin_data() -> None:
     assert frames_recording(frames[:2], [event], {"a": "b"}).events == (event,)
     no_gyro = [dataclasses.replace(f, gyro_rad_s=None) for f in frames[:2]]
     assert not frames_recording(no_gyro, [], {}).has("gx", "gy", "gz")
+
+
+def test_a_session_recording_gives_the_confirmed_gestures() -> None:
+    """Detections as the daemon records them: confirmed ones become repetitions."""
+    rng = np.random.default_rng(4)
+    rec = generate_session(rng, PERSON, ["up", "down", "left"], idle_s=(3.5, 4.0))
+    e_up, e_down, _ = rec.events
+    # What the daemon's recorder writes: each recognised gesture as an event
+    # at the watch time it completed. Down is corrected by a Right 1 s later;
+    # Left is the last, 0.5 s before the recording ends: not known yet.
+    t_end = float(rec.t_ms[-1])
+    detected = [
+        GestureEvent(e_up.end_ms, e_up.end_ms, "up"),
+        GestureEvent(e_down.end_ms, e_down.end_ms, "down"),
+        GestureEvent(e_down.end_ms + 1000.0, e_down.end_ms + 1000.0, "right"),
+        GestureEvent(t_end - 500.0, t_end - 500.0, "left"),
+    ]
+    session = dataclasses.replace(
+        rec, events=tuple(detected), meta={"subject": "pilot-7"}
+    )
+    got = confirmed_in_session(session)
+    assert got.detections == 4
+    assert [r.events[0].label for r in got.repetitions] == ["up", "right"]
+    assert got.dropped == 1  # the corrected Down
+    assert got.unconfirmed == 1  # the Left at the very end
+    up = got.repetitions[0]
+    assert up.events[0].start_ms <= e_up.start_ms
+    assert up.events[0].end_ms >= e_up.end_ms
+    assert up.meta["person"] == "recording:pilot-7"
+    # A shorter confirmation window confirms the Down too.
+    quick = confirmed_in_session(session, confirm_s=0.8, after_s=0.5)
+    assert [r.events[0].label for r in quick.repetitions][:3] == ["up", "down", "right"]
