@@ -93,6 +93,8 @@ RULES: tuple[Rule, ...] = (
         (
             "LinkEngine.stream",
             "MavlinkLink._send",
+            "setpoint_frame",
+            "setpoint_fields",
             "TlogWriter",
             "_Stream.send",
             "_Datagram.send",

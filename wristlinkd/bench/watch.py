@@ -2,6 +2,16 @@
 
 Every figure is measured in this run; the ratios compare against the
 binary single-sample decode of the same run, never a fixed time.
+
+Warm and cold. The warm figures call each piece back to back, as a loop
+does. The daemon does not: a watch sends one message per 100 Hz sample and
+the daemon sleeps in between, so every call meets caches (and, on a virtual
+machine, a host core) that other work has had meanwhile. The ``cold_``
+figures sleep ``--cold-gap-ms`` before each of ``--cold-calls`` calls and
+report the median CPU time of one call (``time.thread_time``): the
+hot path's JSON decoder (``decode_samples_json``), ``decode_packet`` (its
+reference, pydantic), and fusion. ``cold_over_warm`` says how much dearer
+the same code is when it runs that way.
 """
 
 from __future__ import annotations
@@ -9,12 +19,17 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import statistics
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
+from typing import TypeVar
 
 from wristlinkd.core.fusion import WatchFusion
 from wristlinkd.core.protocol import decode_packet, encode_binary_imu
+from wristlinkd.core.sample_decoder import decode_samples_json
 from wristlinkd.core.signals import ImuSample
+
+T = TypeVar("T")
 
 HELP = "decode cost per sample (JSON, binary) and fusion cost per sample"
 
@@ -25,6 +40,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add this suite's arguments."""
     parser.add_argument("--samples", type=int, default=20000, help="samples per case")
     parser.add_argument("--batch", type=int, default=32, help="samples per batch")
+    parser.add_argument(
+        "--cold-calls", type=int, default=300, help="calls per cold figure"
+    )
+    parser.add_argument(
+        "--cold-gap-ms",
+        type=float,
+        default=10.0,
+        help="sleep before each cold call (a 100 Hz watch's period)",
+    )
 
 
 def _samples(n: int) -> list[ImuSample]:
@@ -55,6 +79,17 @@ def _per_sample_us(fn: Callable[[], object], repeats: int, per_call: int) -> flo
             fn()
         best = min(best, time.perf_counter() - start)
     return best / (per_round * per_call) * 1e6
+
+
+def _cold_us(fn: Callable[[T], object], items: Sequence[T], gap_s: float) -> float:
+    """Return the median CPU time of one call made after a sleep of ``gap_s``."""
+    times = []
+    for item in items:
+        time.sleep(gap_s)
+        start = time.thread_time()
+        fn(item)
+        times.append(time.thread_time() - start)
+    return statistics.median(times) * 1e6
 
 
 def _json(sample: ImuSample, seq: int) -> bytes:
@@ -93,6 +128,9 @@ def run(args: argparse.Namespace) -> Mapping[str, object]:
     batch_udp = encode_binary_imu(samples, seq=1, session=7, key=KEY)
     us = {
         "decode_json_us": _per_sample_us(lambda: decode_packet(one_json), n, 1),
+        "decode_json_fast_us": _per_sample_us(
+            lambda: decode_samples_json(one_json), n, 1
+        ),
         "decode_json_batch_us": _per_sample_us(
             lambda: decode_packet(batch_json), n // b, b
         ),
@@ -122,8 +160,25 @@ def run(args: argparse.Namespace) -> Mapping[str, object]:
             n,
             1,
         )
+    cold_n, gap_s = max(10, args.cold_calls), max(0.0, args.cold_gap_ms) / 1000.0
+    messages = [_json(sample, seq) for seq, sample in enumerate(stream[:cold_n], 1)]
+    cold_fusion = WatchFusion()
+    cold = {
+        "cold_decode_json_fast_us": _cold_us(decode_samples_json, messages, gap_s),
+        "cold_decode_json_us": _cold_us(decode_packet, messages, gap_s),
+        "cold_fusion_imufusion_us": _cold_us(
+            cold_fusion.update, stream[:cold_n], gap_s
+        ),
+    }
     base = us["decode_binary_us"]
     return {
+        **cold,
+        "cold_gap_ms": gap_s * 1000.0,
+        "cold_calls": cold_n,
+        "cold_over_warm_decode_json_fast": cold["cold_decode_json_fast_us"]
+        / us["decode_json_fast_us"],
+        "cold_over_warm_fusion": cold["cold_fusion_imufusion_us"]
+        / us["fusion_imufusion_us"],
         **us,
         "batch": b,
         "json_bytes_per_sample": len(one_json),
@@ -140,6 +195,7 @@ def render(figures: Mapping[str, object]) -> str:
     f = figures
     rows = [
         ("decode JSON imu", f["decode_json_us"]),
+        ("decode JSON imu, hot path's decoder", f["decode_json_fast_us"]),
         (f"decode JSON batch of {f['batch']}", f["decode_json_batch_us"]),
         ("decode binary imu", f["decode_binary_us"]),
         (f"decode binary batch of {f['batch']}", f["decode_binary_batch_us"]),
@@ -158,5 +214,14 @@ def render(figures: Mapping[str, object]) -> str:
     lines.append(
         f"  bytes per single sample: JSON {f['json_bytes_per_sample']}, "
         f"binary {f['binary_bytes_per_sample']}"
+    )
+    lines.append(
+        f"  cold (each call {f['cold_gap_ms']:g} ms after the last, median of "
+        f"{f['cold_calls']}): hot path's JSON decoder "
+        f"{f['cold_decode_json_fast_us']:.1f} us "
+        f"(x{f['cold_over_warm_decode_json_fast']:.1f} warm), decode_packet "
+        f"{f['cold_decode_json_us']:.1f} us, fusion "
+        f"{f['cold_fusion_imufusion_us']:.1f} us "
+        f"(x{f['cold_over_warm_fusion']:.1f} warm)"
     )
     return "\n".join(lines)

@@ -6,10 +6,10 @@ rebuilt from them. A watch streaming 100 ``imu`` messages a second pays that
 each time. :func:`decode_samples_json` does the same checks in one call of
 msgspec's C decoder (parsing and the schema's checks together, into structs
 with no per-field Python code), for the two messages that carry samples
-(``imu`` and ``batch``), and builds the samples from them. Run once per
-100 Hz sample the daemon is idle in between, so its caches are cold: there
-the json-module parse with checks in Python cost 92 us a message and this
-costs 14 us (``wristlinkd bench watch``, ``cold`` figures).
+(``imu`` and ``batch``), and builds the samples from them. It runs once
+per 100 Hz sample with the daemon asleep in between, its caches cold:
+``wristlinkd bench watch`` measures it that way (``cold_`` figures) beside
+``decode_packet``.
 
 It never decides a rejection: it returns ``(seq, samples)`` only for a
 message ``decode_packet`` accepts as an :class:`~wristlinkd.core.protocol.Imu`
