@@ -55,7 +55,9 @@ def latency_row(run: int, f: dict[str, Any]) -> str:
         f"{f['setpoint_latency_p50_ms']} / {f['setpoint_latency_p99_ms']} "
         f"({f['setpoint_latency_samples']}) | "
         f"{f['haptic_latency_p50_ms']} / {f['haptic_latency_p99_ms']} "
-        f"({f['haptic_acks']}) | {f['baseline_loopback_p99_ms']} | {f['rss_mb']} |"
+        f"({f['haptic_acks']}) | {f['baseline_loopback_p99_ms']} | "
+        f"{f['wakeups_per_sample']} | {f['setpoints_on_arrival_share']} | "
+        f"{f['rss_mb']} |"
     )
 
 

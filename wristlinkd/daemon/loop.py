@@ -8,7 +8,9 @@ something arrives, and at the runner's next deadline, whichever is first,
 and ticks when the runner says a tick is due (:meth:`Runner.tick_due`), so
 a fresh sample brings the next setpoint forward (never above the maximum
 rate: on the sample's arrival when its slot is within the slack) and the
-watch-loss hold goes out exactly at its deadline.
+watch-loss hold goes out exactly at its deadline. A step that sent a
+haptic cue leaves its tick to the next turn of the event loop, so the
+cue's writer (the ack the pilot waits to feel) goes first.
 
 It is driven by event-loop callbacks, not by a task that wakes per input
 (that cost a task resumption, an ``asyncio.timeout`` and a future per watch
@@ -157,6 +159,7 @@ class ControlLoop:
         self._soon: asyncio.Handle | None = None
         self._timer: asyncio.TimerHandle | None = None
         self._timer_at = 0.0
+        self._cue_sent = False
 
     async def run(self, stop: asyncio.Event) -> None:
         """Run until ``stop`` is set; the caller then runs :meth:`shutdown`.
@@ -233,8 +236,13 @@ class ControlLoop:
         Returns:
             The runner's next deadline after the step.
         """
+        self._cue_sent = False
         self._drain(now)
         if self.runner.tick_due(now):
+            if self._cue_sent:
+                # A cue (the ack of a gesture) is on its way to the watch: its
+                # writer runs first, the tick on the next turn of the loop.
+                return now
             self.tick(now)
         return self.runner.next_deadline()
 
@@ -306,6 +314,7 @@ class ControlLoop:
                 return
             case PushHaptic(cue=cue):
                 self.watch.send_haptic(cue)
+                self._cue_sent = True
                 if cue.kind is CueKind.ALARM:
                     log.debug("alarm cue")
             case PushState():
