@@ -107,3 +107,18 @@ def test_the_watches_table_is_the_bench_watches_run() -> None:
         )
         assert row in text, row
     assert f"largest N within the goal: {figures['largest_n_within_goal']}" in text
+
+
+def test_the_cold_costs_are_the_bench_watch_run() -> None:
+    """The warm and cold decode and fusion costs quoted are bench watch's."""
+    w = load("bench-watch.json")
+    text = " ".join(section().split())
+    assert "wristlinkd bench watch --json" in text
+    for quoted in (
+        f"decoder at {w['decode_json_fast_us']:.2f} us warm and "
+        f"{w['cold_decode_json_fast_us']:.1f} us cold",
+        f"`decode_packet` {w['cold_decode_json_us']:.1f} us cold",
+        f"fusion at {w['fusion_imufusion_us']:.2f} us warm and "
+        f"{w['cold_fusion_imufusion_us']:.1f} us cold",
+    ):
+        assert quoted in text, quoted
