@@ -489,16 +489,6 @@ class _Serial(_Base):
         finally:
             self._reopen_task = None
 
-    async def _connect(
-        self, host: str, port: int
-    ) -> tuple[asyncio.StreamReader, asyncio.StreamWriter]:
-        """``asyncio.open_connection`` with a :class:`_DirectReader`."""
-        loop = asyncio.get_running_loop()
-        reader = _DirectReader(self._deliver)
-        protocol = asyncio.StreamReaderProtocol(reader, loop=loop)
-        transport, _ = await loop.create_connection(lambda: protocol, host, port)
-        return reader, asyncio.StreamWriter(transport, protocol, reader, loop)
-
     async def close(self) -> None:
         self._closing = True
         task = self._reopen_task
