@@ -34,6 +34,24 @@ _SHOWN = """(() => ({
 }))()"""
 
 
+#: Records what the page shows at every change of it, so a state shorter
+#: than the test's polling (adapting one repetition takes a moment, and the
+#: test may be busy playing a gesture then) is still seen.
+_RECORD = (
+    """(() => {
+  window.__shown = [];
+  const snap = () => window.__shown.push("""
+    + _SHOWN
+    + """);
+  const observer = new MutationObserver(snap);
+  for (const id of ['state', 'phase', 'gesture', 'message', 'face']) {
+    observer.observe(document.getElementById(id),
+      {childList: true, characterData: true, subtree: true, attributes: true});
+  }
+})()"""
+)
+
+
 async def test_the_page_shows_prompts_adapting_and_check_results(
     browser: Browser, tmp_path: Path, artifacts: Path
 ) -> None:
@@ -70,6 +88,7 @@ async def test_the_page_shows_prompts_adapting_and_check_results(
             page, rest.acc_m_s2, rest.gyro_rad_s, rest.lin_m_s2, rest.quat_wxyz
         )
         await page.goto(f"{origin}/watch#token={TOKEN}")
+        await page.evaluate(_RECORD)
         await page.tap("#start")
         seen: dict[str, dict[str, str]] = {}
         gos, last = 0, ""
@@ -92,6 +111,13 @@ async def test_the_page_shows_prompts_adapting_and_check_results(
                     await asyncio.wait_for(proc.wait(), TICK_S)
         await page.screenshot(artifacts / "watch-enrol-done.png")
         final = await page.evaluate(_SHOWN)
+        after_result = False
+        for shown in await page.evaluate("window.__shown"):
+            phase = shown["phase"] or ""
+            seen.setdefault(phase, shown)
+            after_result = after_result or phase == "recognised"
+            if after_result and phase == "ready":
+                seen.setdefault("ready after a result", shown)
     finally:
         with contextlib.suppress(ProcessLookupError):
             proc.kill()
