@@ -150,9 +150,15 @@ def test_a_gesture_the_check_misses_is_collected_again() -> None:
     assert first[1].recognised == "up"
     assert all(c.passed for c in second)
     assert enrolment.attempts == 2
+    # Trained on: the collection and Down again, not the check (its swiped-up
+    # "Down" would teach that an upward swipe is Down); kept: every round.
     rounds = enrolment.training_data()
-    assert [e.label for e in rounds[1].events] == ["up", "down"]  # the check's
-    assert [e.label for e in rounds[2].events] == ["down"] * 3  # again: Down only
+    assert [[e.label for e in r.events] for r in rounds] == [
+        ["up", "down"] * 3,
+        ["down"] * 3,
+    ]
+    kept = [[e.label for e in r.events] for r in enrolment.rounds()]
+    assert kept[1] == ["up", "down"]  # the first check, as prompted
     assert "again: DOWN" in [p.message for p in watch.prompts]
     missed = [p for p in watch.prompts if p.kind is PromptKind.MISSED]
     assert [(p.label, p.message) for p in missed] == [("down", "missed DOWN (saw UP)")]

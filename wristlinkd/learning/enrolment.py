@@ -412,8 +412,10 @@ class Enrolment:
                     f"done: {total - len(failed)} of {total} recognised",
                 )
             ]
-        # The check's repetitions were prompted too: they train the next try.
-        self._collected.append(recording)
+        # The check's round is not trained on: a missed repetition may hold
+        # another gesture, or none, under its prompted label, and its frames
+        # unlabelled would read as motion that is no gesture. The missed
+        # gestures are collected again instead (the round stays in rounds()).
         self.stage = Stage.COLLECTING
         self._session = PromptedSession(self.plan.round(failed, self.plan.repetitions))
         return self._lead_in("again: " + ", ".join(shown(label) for label in failed))
